@@ -1,0 +1,1 @@
+"""uwb-follow services: the runtime every service shares, the `uwbf` CLI, and one package per service."""

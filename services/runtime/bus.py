@@ -1,0 +1,233 @@
+"""Typed publishers and subscribers over a Zenoh session.
+
+Every sample is decoded and validated on arrival; an invalid one (malformed, wrong type, NaN, garbage) is
+dropped, counted per key and warned about at a limited rate: a subscriber never dies of bad input.
+Callbacks run on Zenoh's threads; ``Latest`` keeps the newest sample, ``Queue`` keeps them all (bounded).
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Generic, TypeVar
+
+import zenoh
+
+from schemas.base import Message
+from schemas.codec import DecodeError, Format, decode, encode, encoding_for
+from schemas.keys import GLOBAL_TYPES, TOPIC_TYPES, VehicleKeys
+from services.runtime.logs import RateLimitedLog, get_logger
+
+M = TypeVar("M", bound=Message)
+
+# keys whose samples must not be dropped under congestion (commands, results, operator requests)
+_RELIABLE_TOPICS = {"vehicle/command", "vehicle/event", "follower/control"}
+
+
+@dataclass
+class Received(Generic[M]):
+    msg: M
+    key: str
+    received_monotonic: float  # time.monotonic() at arrival (for rates and ages in tools)
+
+
+@dataclass
+class BusStats:
+    """Counters of one bus, for health reports."""
+
+    received: collections.Counter = field(default_factory=collections.Counter)
+    invalid: collections.Counter = field(default_factory=collections.Counter)
+    published: collections.Counter = field(default_factory=collections.Counter)
+    last_error: str = ""
+
+    def as_dict(self) -> dict:
+        return {
+            "received": dict(self.received),
+            "invalid": dict(self.invalid),
+            "published": dict(self.published),
+            "invalid_total": sum(self.invalid.values()),
+            "last_error": self.last_error,
+        }
+
+
+class Publisher(Generic[M]):
+    """Publishes one message type on one key."""
+
+    def __init__(self, bus: "Bus", key: str, msg_type: type[M]) -> None:
+        self._bus = bus
+        self.key = key
+        self.msg_type = msg_type
+        topic = key.split("/", 2)[-1]
+        reliable = topic in _RELIABLE_TOPICS
+        self._pub = bus.session.declare_publisher(
+            key,
+            encoding=zenoh.Encoding(encoding_for(msg_type, bus.fmt)),
+            congestion_control=zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP,
+            express=True,
+        )
+
+    def put(self, msg: M) -> None:
+        """Encodes (validating: raises ValueError for an invalid message, a bug in the caller) and sends."""
+        if not isinstance(msg, self.msg_type):
+            raise TypeError(f"{self.key} carries {self.msg_type.__name__}, not {type(msg).__name__}")
+        payload = encode(msg, self._bus.fmt)
+        self._pub.put(payload)
+        self._bus.stats.published[self.key] += 1
+
+    def undeclare(self) -> None:
+        try:
+            self._pub.undeclare()
+        except Exception:
+            pass
+
+
+class Latest(Generic[M]):
+    """The newest valid sample on a key expression (thread-safe)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._value: Received[M] | None = None
+        self.count = 0
+
+    def _set(self, rec: Received[M]) -> None:
+        with self._lock:
+            self._value = rec
+            self.count += 1
+
+    def get(self) -> Received[M] | None:
+        with self._lock:
+            return self._value
+
+    @property
+    def msg(self) -> M | None:
+        v = self.get()
+        return None if v is None else v.msg
+
+
+class Queue(Generic[M]):
+    """Every valid sample, in order, up to ``maxlen`` (the oldest is dropped beyond it, and counted)."""
+
+    def __init__(self, maxlen: int = 1000) -> None:
+        self._dq: collections.deque[Received[M]] = collections.deque()
+        self._maxlen = maxlen
+        self._cond = threading.Condition()
+        self.overflowed = 0
+
+    def _put(self, rec: Received[M]) -> None:
+        with self._cond:
+            if len(self._dq) >= self._maxlen:
+                self._dq.popleft()
+                self.overflowed += 1
+            self._dq.append(rec)
+            self._cond.notify_all()
+
+    def get(self, timeout: float | None = None) -> Received[M] | None:
+        """The oldest sample, waiting up to ``timeout`` s; None if there is none by then."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self._cond:
+            while not self._dq:
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return None
+                self._cond.wait(remaining if remaining is not None else 0.2)
+            return self._dq.popleft()
+
+    def drain(self) -> list[Received[M]]:
+        with self._cond:
+            items = list(self._dq)
+            self._dq.clear()
+            return items
+
+    def __len__(self) -> int:
+        with self._cond:
+            return len(self._dq)
+
+
+class Bus:
+    """Typed pub/sub for one vehicle on one session. Topics are names like ``uwb/measurement``."""
+
+    def __init__(self, session: zenoh.Session, vehicle: str, fmt: Format = "json", log: logging.Logger | None = None) -> None:
+        self.session = session
+        self.keys = VehicleKeys(vehicle)
+        self.vehicle = vehicle
+        self.fmt: Format = fmt
+        self.log = log or get_logger("bus")
+        self.warn = RateLimitedLog(self.log)
+        self.stats = BusStats()
+        self._subs: list = []
+        self._pubs: list[Publisher] = []
+
+    # --- keys -------------------------------------------------------------------------------------------
+    def key(self, topic_or_key: str) -> str:
+        """A topic of this vehicle (``vehicle/state``) or a full key / key expression (``uwbf/...``)."""
+        if topic_or_key.startswith("uwbf/"):
+            return topic_or_key
+        return self.keys.topic(topic_or_key)
+
+    @staticmethod
+    def _type_of(key: str, msg_type: type | None) -> type[Message] | None:
+        if msg_type is not None:
+            return msg_type
+        if key in GLOBAL_TYPES:
+            return GLOBAL_TYPES[key]
+        topic = key.split("/", 2)[-1]
+        return TOPIC_TYPES.get(topic)
+
+    # --- publishing -------------------------------------------------------------------------------------
+    def publisher(self, topic_or_key: str, msg_type: type[M] | None = None) -> Publisher[M]:
+        key = self.key(topic_or_key)
+        t = self._type_of(key, msg_type)
+        if t is None:
+            raise KeyError(f"no message type for {key!r}")
+        pub = Publisher(self, key, t)
+        self._pubs.append(pub)
+        return pub
+
+    # --- subscribing ------------------------------------------------------------------------------------
+    def subscribe(self, topic_or_key: str, callback: Callable[[Received], None], msg_type: type[M] | None = None) -> None:
+        """Calls ``callback(Received)`` for every valid sample (on a Zenoh thread). Invalid samples are counted."""
+        keyexpr = self.key(topic_or_key)
+        expected = msg_type if msg_type is not None else (self._type_of(keyexpr, None) if "*" not in keyexpr else None)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            try:
+                msg = decode(sample.payload.to_bytes(), str(sample.encoding), key=key, expected=expected)
+            except DecodeError as exc:
+                self.stats.invalid[key] += 1
+                self.stats.last_error = f"{key}: {exc}"
+                self.warn.warn(f"invalid:{key}", "dropped an invalid sample on %s: %s (%d so far)", key, exc, self.stats.invalid[key])
+                return
+            self.stats.received[key] += 1
+            try:
+                callback(Received(msg, key, time.monotonic()))
+            except Exception:  # a bug in a handler must not kill the subscriber thread silently
+                self.log.exception("handler for %s failed", key)
+
+        self._subs.append(self.session.declare_subscriber(keyexpr, on_sample))
+
+    def latest(self, topic_or_key: str, msg_type: type[M] | None = None) -> Latest[M]:
+        holder: Latest[M] = Latest()
+        self.subscribe(topic_or_key, holder._set, msg_type)
+        return holder
+
+    def queue(self, topic_or_key: str, msg_type: type[M] | None = None, maxlen: int = 1000) -> Queue[M]:
+        q: Queue[M] = Queue(maxlen)
+        self.subscribe(topic_or_key, q._put, msg_type)
+        return q
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        self._subs.clear()
+        for p in self._pubs:
+            p.undeclare()
+        self._pubs.clear()

@@ -1,0 +1,186 @@
+"""Settings: defaults in code < TOML file < environment < command-line flags, validated at start.
+
+A service declares its settings as a msgspec Struct deriving from CommonSettings. Every field becomes a
+flag ``--field-name``, an environment variable ``UWBF_FIELD_NAME`` and a TOML key (top level, or in the
+table named after the service, which wins). A bad value stops the service with a message naming the
+setting and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tomllib
+from typing import Annotated, Any, Literal, Sequence
+
+import msgspec
+
+from schemas.keys import DEFAULT_VEHICLE, validate_name
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class SettingsError(Exception):
+    """A setting that is missing, malformed or out of range; the message names the setting."""
+
+
+class CommonSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """Settings every service and tool has."""
+
+    vehicle: Annotated[str, msgspec.Meta(description="vehicle name, the key chunk uwbf/<vehicle>/")] = DEFAULT_VEHICLE
+    connect: Annotated[list[str], msgspec.Meta(description="Zenoh endpoint(s) to connect to (default tcp/127.0.0.1:7447)")] = []
+    listen: Annotated[list[str], msgspec.Meta(description="Zenoh endpoint(s) to listen on (router mode, or peers)")] = []
+    zenoh_config: Annotated[str | None, msgspec.Meta(description="Zenoh JSON5 config file (else ZENOH_CONFIG, else the embedded default)")] = None
+    mode: Annotated[Literal["client", "peer", "router"], msgspec.Meta(description="Zenoh session mode")] = "client"
+    encoding: Annotated[Literal["json", "msgpack"], msgspec.Meta(description="wire format of published samples")] = "json"
+    clock: Annotated[Literal["wall", "sim"], msgspec.Meta(description="time base: UTC wall clock, or uwbf/@sim/clock")] = "wall"
+    log_level: Annotated[Literal["debug", "info", "warning", "error"], msgspec.Meta(description="log level on stderr")] = "info"
+    json: Annotated[bool, msgspec.Meta(description="machine-readable output on stdout")] = False
+    settings: Annotated[str | None, msgspec.Meta(description="TOML settings file (also UWBF_SETTINGS)")] = None
+
+    def __post_init__(self) -> None:
+        try:
+            validate_name(self.vehicle)
+        except ValueError as exc:
+            raise ValueError(f"{exc} - at `$.vehicle`") from None
+
+
+def _field_infos(cls: type) -> list[msgspec.inspect.Field]:
+    info = msgspec.inspect.type_info(cls)
+    return list(info.fields)
+
+
+def _is_bool(t: msgspec.inspect.Type) -> bool:
+    return isinstance(t, msgspec.inspect.BoolType)
+
+
+def _is_list(t: msgspec.inspect.Type) -> bool:
+    return isinstance(t, (msgspec.inspect.ListType, msgspec.inspect.TupleType, msgspec.inspect.VarTupleType))
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _parse_scalar(text: str) -> Any:
+    """An env/flag value: JSON if it parses (numbers, true/false, lists), else the plain string."""
+    try:
+        return json.loads(text)
+    except (ValueError, TypeError):
+        return text
+
+
+def add_settings_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
+    """Adds one flag per settings field (dest ``_s_<name>``), so callers can add their own arguments too."""
+    group = parser.add_argument_group("settings")
+    for f in _field_infos(cls):
+        t = f.type
+        desc = ""
+        if isinstance(t, msgspec.inspect.Metadata):
+            desc = (t.extra_json_schema or {}).get("description", "") or ""
+            t = t.type
+        helptext = desc
+        if f.default is not msgspec.NODEFAULT and f.default not in (None, [], ()):
+            helptext = f"{desc} (default {f.default})" if desc else f"default {f.default}"
+        dest = "_s_" + f.name
+        if _is_bool(t):
+            group.add_argument(_flag(f.name), dest=dest, action=argparse.BooleanOptionalAction, default=None, help=helptext)
+        elif _is_list(t):
+            group.add_argument(_flag(f.name), dest=dest, action="append", default=None, metavar="VALUE", help=helptext + " (repeatable)")
+        else:
+            group.add_argument(_flag(f.name), dest=dest, default=None, metavar=f.name.upper(), help=helptext)
+
+
+def _describe(exc: Exception) -> str:
+    text = str(exc)
+    # msgspec says "... - at `$.field`" (or `$.field[0]`): name the setting first
+    if " - at `$." in text:
+        msg, _, where = text.rpartition(" - at `$.")
+        field = where.rstrip("`").split("[")[0].split(".")[0]
+        return f"setting `{field}` ({_flag(field)} / UWBF_{field.upper()}): {msg}"
+    if "Object contains unknown field" in text:
+        return f"unknown setting: {text}"
+    return text
+
+
+def resolve_settings(cls: type, service: str, namespace: argparse.Namespace | None, environ: dict[str, str] | None = None):
+    """Layers defaults < TOML < environment < flags into an instance of ``cls``; raises SettingsError."""
+    environ = dict(os.environ if environ is None else environ)
+    names = [f.name for f in _field_infos(cls)]
+    flags: dict[str, Any] = {}
+    if namespace is not None:
+        for n in names:
+            v = getattr(namespace, "_s_" + n, None)
+            if v is not None:
+                flags[n] = v
+    env: dict[str, Any] = {}
+    for n in names:
+        key = "UWBF_" + n.upper()
+        if key in environ and environ[key] != "":
+            raw = environ[key]
+            value = _parse_scalar(raw)
+            ftype = next(f for f in _field_infos(cls) if f.name == n).type
+            if isinstance(ftype, msgspec.inspect.Metadata):
+                ftype = ftype.type
+            if _is_list(ftype) and not isinstance(value, list):
+                value = [s for s in raw.split(",") if s]
+            env[n] = value
+    toml_path = flags.get("settings") or env.get("settings")
+    toml_values: dict[str, Any] = {}
+    if toml_path:
+        try:
+            with open(toml_path, "rb") as fh:
+                doc = tomllib.load(fh)
+        except OSError as exc:
+            raise SettingsError(f"setting `settings`: cannot read {toml_path}: {exc.strerror}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise SettingsError(f"setting `settings`: {toml_path} is not valid TOML: {exc}") from None
+        section = doc.get(service, {})
+        toml_values = {k: v for k, v in doc.items() if not isinstance(v, dict) and k in names}
+        if isinstance(section, dict):
+            unknown = [k for k in section if k not in names]
+            if unknown:
+                raise SettingsError(f"unknown setting(s) {', '.join(unknown)} in [{service}] of {toml_path}")
+            toml_values.update(section)
+    merged: dict[str, Any] = {}
+    merged.update(toml_values)
+    merged.update(env)
+    for n, v in flags.items():
+        ftype = next(f for f in _field_infos(cls) if f.name == n).type
+        if isinstance(ftype, msgspec.inspect.Metadata):
+            ftype = ftype.type
+        if _is_list(ftype):
+            merged[n] = [item for raw in v for item in str(raw).split(",") if item]
+        elif isinstance(v, str):
+            merged[n] = _parse_scalar(v) if not isinstance(ftype, msgspec.inspect.StrType) else v
+        else:
+            merged[n] = v
+    for n, v in list(merged.items()):
+        ftype = next(f for f in _field_infos(cls) if f.name == n).type
+        if isinstance(ftype, msgspec.inspect.Metadata):
+            ftype = ftype.type
+        if isinstance(ftype, msgspec.inspect.StrType) and not isinstance(v, str):
+            merged[n] = str(v)
+    try:
+        return msgspec.convert(merged, cls, strict=False)
+    except (msgspec.ValidationError, ValueError, TypeError) as exc:
+        raise SettingsError(_describe(exc)) from None
+
+
+def load_settings(cls: type, service: str, argv: Sequence[str] | None = None, parser: argparse.ArgumentParser | None = None):
+    """Parses ``argv`` (flags of every field of ``cls``) and returns (settings, namespace).
+
+    On a bad setting prints the message naming it and exits with status 2.
+    """
+    if parser is None:
+        parser = argparse.ArgumentParser(prog=f"uwbf {service}", description=(cls.__doc__ or "").strip().split("\n")[0] or None)
+    add_settings_arguments(parser, cls)
+    namespace = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        settings = resolve_settings(cls, service, namespace)
+    except SettingsError as exc:
+        print(f"uwbf {service}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    return settings, namespace

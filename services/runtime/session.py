@@ -1,0 +1,49 @@
+"""The Zenoh session of a service, built from its settings.
+
+Embedded default: a client of the router on tcp/127.0.0.1:7447 with multicast scouting off. A config file
+(``--zenoh-config FILE``, else the ZENOH_CONFIG environment variable) replaces the default; ``--connect`` and
+``--listen`` endpoints are applied on top. No session namespace: every key is spelled in full.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import zenoh
+
+from services.runtime.config import DEFAULT_ENDPOINT, CommonSettings
+
+
+def zenoh_config(settings: CommonSettings, mode: str | None = None) -> zenoh.Config:
+    path = settings.zenoh_config or os.environ.get("ZENOH_CONFIG") or None
+    if path:
+        try:
+            cfg = zenoh.Config.from_file(path)
+        except Exception as exc:  # zenoh raises its own ZError
+            from services.runtime.config import SettingsError
+
+            raise SettingsError(f"setting `zenoh_config`: cannot load {path}: {exc}") from None
+        if mode is not None or settings.mode != "client":
+            cfg.insert_json5("mode", json.dumps(mode or settings.mode))
+    else:
+        cfg = zenoh.Config()
+        use_mode = mode or settings.mode
+        cfg.insert_json5("mode", json.dumps(use_mode))
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        if not settings.connect and use_mode == "client":
+            cfg.insert_json5("connect/endpoints", json.dumps([DEFAULT_ENDPOINT]))
+        if use_mode == "router" and not settings.listen:
+            cfg.insert_json5("listen/endpoints", json.dumps([DEFAULT_ENDPOINT]))
+        if use_mode != "router" and not settings.listen:
+            cfg.insert_json5("listen/endpoints", "[]")
+    if settings.connect:
+        cfg.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
+    if settings.listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
+    return cfg
+
+
+def open_session(settings: CommonSettings, mode: str | None = None) -> zenoh.Session:
+    """Opens the session (it keeps retrying an endpoint that is not up yet: start order does not matter)."""
+    return zenoh.open(zenoh_config(settings, mode))

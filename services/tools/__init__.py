@@ -1,0 +1,1 @@
+"""Operator and debugging commands: echo, hz, status, pub, control, schema, bench."""

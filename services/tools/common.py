@@ -1,0 +1,50 @@
+"""What the short-lived tools share: settings parsing, a session that is connected before use, signals."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import sys
+import threading
+import time
+from typing import Iterator
+
+import zenoh
+
+from services.runtime.config import CommonSettings, SettingsError
+from services.runtime.logs import get_logger, setup_logging
+from services.runtime.session import open_session
+
+
+@contextlib.contextmanager
+def tool_session(settings: CommonSettings, name: str, wait_connected_s: float = 3.0) -> Iterator[tuple[zenoh.Session, threading.Event]]:
+    """Opens a session, waits until it reaches a router or peer, yields (session, stop event), closes it."""
+    setup_logging(settings.log_level)
+    log = get_logger(name)
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        session = open_session(settings)
+    except SettingsError as exc:
+        print(f"uwbf {name}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    try:
+        if settings.mode == "client":
+            deadline = time.monotonic() + wait_connected_s
+            while not list(session.info.routers_zid()) and time.monotonic() < deadline and not stop.is_set():
+                time.sleep(0.02)
+            if not list(session.info.routers_zid()):
+                log.warning("no Zenoh router reachable at %s yet; still trying", ", ".join(settings.connect) or "tcp/127.0.0.1:7447")
+        yield session, stop
+    finally:
+        session.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def write_line(text: str) -> None:
+    try:
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:  # `uwbf echo ... | head`
+        raise SystemExit(0) from None

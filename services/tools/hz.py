@@ -1,0 +1,54 @@
+"""`uwbf hz KEYEXPR`: sample rate per key, printed every --window seconds."""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import threading
+import time
+
+import zenoh
+
+from services.runtime.config import CommonSettings, load_settings
+from services.tools.common import tool_session, write_line
+
+
+class HzSettings(CommonSettings, kw_only=True):
+    window: float = 1.0  # s between reports
+    count: int = 0  # stop after N reports (0: forever)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="uwbf hz", description="print sample rates per key")
+    parser.add_argument("keyexpr", nargs="?", default="uwbf/**")
+    settings, ns = load_settings(HzSettings, "hz", argv, parser)
+    counts: collections.Counter = collections.Counter()
+    lock = threading.Lock()
+    with tool_session(settings, "hz") as (session, stop):
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            with lock:
+                counts[str(sample.key_expr)] += 1
+
+        sub = session.declare_subscriber(ns.keyexpr, on_sample)
+        reports = 0
+        t0 = time.monotonic()
+        while not stop.wait(settings.window):
+            t1 = time.monotonic()
+            with lock:
+                snap = dict(counts)
+                counts.clear()
+            rates = {k: round(v / (t1 - t0), 2) for k, v in sorted(snap.items())}
+            t0 = t1
+            if settings.json:
+                write_line(json.dumps({"window_s": settings.window, "rates_hz": rates}))
+            else:
+                write_line(f"--- {time.strftime('%H:%M:%S')}")
+                for k, r in rates.items():
+                    write_line(f"{r:9.2f} Hz  {k}")
+            reports += 1
+            if settings.count and reports >= settings.count:
+                break
+        sub.undeclare()
+    return 0
