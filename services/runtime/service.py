@@ -133,7 +133,7 @@ def run_service(name: str, settings: CommonSettings, body: Callable[[ServiceCont
                 report = {"service": name, "vehicle": settings.vehicle, "uptime_s": round(time.time() - started, 3)}
                 report.update(bus.stats.as_dict())
                 report.update(ctx.health)
-                query.reply(query.key_expr, json.dumps(report, default=str))
+                query.reply(health_key(settings.vehicle, name), json.dumps(report, default=str))
 
             queryable = session.declare_queryable(health_key(settings.vehicle, name), on_health)
             log.info("started (vehicle %s, clock %s)", settings.vehicle, settings.clock)
