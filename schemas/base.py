@@ -19,6 +19,18 @@ Quaternion = Annotated[
 Vector3 = tuple[float, float, float]
 
 
+def F(description: str, **bounds: float) -> object:
+    """A finite float field with its unit and frame in the description (shown in the JSON Schema)."""
+    bounds.setdefault("ge", -1e9)
+    bounds.setdefault("le", 1e9)
+    return Annotated[float, msgspec.Meta(description=description, **bounds)]
+
+
+def S(description: str, max_length: int = 64) -> object:
+    """A bounded string field with a description."""
+    return Annotated[str, msgspec.Meta(description=description, max_length=max_length)]
+
+
 class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=False):
     """Base of all samples. Subclasses set TYPE_NAME and VERSION; every sample carries ``stamp``."""
 

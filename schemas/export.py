@@ -29,20 +29,18 @@ def _field_rows(schema: dict, name: str) -> list[str]:
         types = []
         notes = []
         for k in kinds:
-            if "type" in k:
-                types.append(k["type"] if isinstance(k["type"], str) else "/".join(k["type"]))
-            elif "enum" in k:
+            if "enum" in k:
                 types.append(" | ".join(json.dumps(e) for e in k["enum"]))
+            elif "type" in k:
+                types.append(k["type"] if isinstance(k["type"], str) else "/".join(k["type"]))
             elif "$ref" in k:
                 types.append(k["$ref"].rsplit("/", 1)[-1])
             for bound in ("minimum", "maximum", "maxLength"):
-                if bound in k:
+                if bound in k and abs(k[bound]) < 1e9:
                     notes.append(f"{bound} {k[bound]}")
-            if "description" in k:
+            if "description" in k and k["description"] not in notes:
                 notes.append(k["description"])
-        if "enum" in spec:
-            types = [" | ".join(json.dumps(e) for e in spec["enum"])]
-        if "description" in spec:
+        if "description" in spec and spec["description"] not in notes:
             notes.append(spec["description"])
         default = json.dumps(spec["default"]) if "default" in spec else ("required" if field in required else "")
         rows.append(f"| `{field}` | {' or '.join(types) or 'any'} | {default} | {'; '.join(notes)} |")

@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from schemas.base import Float, Message
+from schemas.base import F, Message, S
 
 ControlAction = Literal["start", "hold", "land"]
 
@@ -17,28 +17,28 @@ class FollowerStatus(Message, frozen=True, kw_only=True):
     TYPE_NAME = "FollowerStatus"
     VERSION = 1
 
-    mode: Annotated[str, msgspec.Meta(max_length=32)]  # idle, arming, takeoff, follow, hover, landing, done, pilot, ...
-    controller: Annotated[str, msgspec.Meta(max_length=32)] = "paper"
-    config: Annotated[str, msgspec.Meta(max_length=64)] = ""
-    planar_range_m: Float | None = None  # rho*, projected (eq. 3)
-    range_error_m: Float | None = None  # d = rho* - rho_wanted
-    aoa_rad: Float | None = None  # mounted AoA used by the law, + clockwise
-    theta_rad: Float | None = None  # bearing to the target in NED, theta = yaw + AoA (eq. 8)
-    target_x_m: Float | None = None  # target estimate, world NED
-    target_y_m: Float | None = None
-    target_cov_m2: tuple[float, float, float] | None = None  # tracker covariance (xx, xy, yy), m^2
-    target_vx_m_s: Float | None = None
-    target_vy_m_s: Float | None = None
-    speed_cmd_m_s: Float | None = None  # V_s (eq. 6)
-    vx_cmd_m_s: Float | None = None  # commanded velocity, NED
-    vy_cmd_m_s: Float | None = None
-    yaw_cmd_rad: Float | None = None
-    z_cmd_m: Float | None = None
-    integral_m_s: Float | None = None  # the integral state I_k (sum of errors), m
-    measurement_age_s: Float | None = None  # now - stamp of the latest valid UWB sample
-    vehicle_age_s: Float | None = None
-    reason: Annotated[str, msgspec.Meta(max_length=256)] = ""  # why the last transition happened
-    rejected_inputs: Annotated[int, msgspec.Meta(ge=0)] = 0
+    mode: S("idle, arming, takeoff, follow, hover, landing, done, pilot, hold ...", 32)
+    controller: S("control law: paper or uwbf", 32) = "paper"
+    config: S("configuration preset", 64) = ""
+    planar_range_m: F("planar range rho* from the slant range (paper eq. 3), m") | None = None
+    range_error_m: F("d = rho* - rho_wanted, m (+: too far)") | None = None
+    aoa_rad: F("AoA after mounting, rad, body FRD, + clockwise") | None = None
+    theta_rad: F("bearing to the target, rad, NED: yaw + AoA (paper eq. 8)") | None = None
+    target_x_m: F("target estimate north, m, world NED") | None = None
+    target_y_m: F("target estimate east, m, world NED") | None = None
+    target_cov_m2: Annotated[tuple[float, float, float], msgspec.Meta(description="target covariance (xx, xy, yy), m^2")] | None = None
+    target_vx_m_s: F("target velocity estimate north, m/s") | None = None
+    target_vy_m_s: F("target velocity estimate east, m/s") | None = None
+    speed_cmd_m_s: F("V_s, speed along the bearing (paper eq. 6), m/s") | None = None
+    vx_cmd_m_s: F("commanded velocity north, m/s, NED") | None = None
+    vy_cmd_m_s: F("commanded velocity east, m/s, NED") | None = None
+    yaw_cmd_rad: F("commanded heading, rad, NED") | None = None
+    z_cmd_m: F("commanded z (down), m, NED") | None = None
+    integral_m_s: F("integral state I_k (sum of range errors), m") | None = None
+    measurement_age_s: F("now - stamp of the latest valid UWB sample, s") | None = None
+    vehicle_age_s: F("now - stamp of the latest vehicle state, s") | None = None
+    reason: S("why the last transition happened", 256) = ""
+    rejected_inputs: Annotated[int, msgspec.Meta(ge=0, description="inputs rejected as non-finite or absurd, count")] = 0
 
 
 class FollowerControl(Message, frozen=True, kw_only=True):
@@ -47,5 +47,5 @@ class FollowerControl(Message, frozen=True, kw_only=True):
     TYPE_NAME = "FollowerControl"
     VERSION = 1
 
-    action: ControlAction
-    source: Annotated[str, msgspec.Meta(max_length=32)] = "operator"
+    action: Annotated[ControlAction, msgspec.Meta(description="start | hold | land")]
+    source: S("who asked", 32) = "operator"

@@ -15,5 +15,5 @@ class SimClock(Message, frozen=True, kw_only=True):
     TYPE_NAME = "SimClock"
     VERSION = 1
 
-    speed: Annotated[float, msgspec.Meta(ge=0.0, le=100000.0)] = 1.0  # target speed-up over real time
-    running: bool = True  # false once the scenario has ended
+    speed: Annotated[float, msgspec.Meta(ge=0.0, le=100000.0, description="target speed-up over real time")] = 1.0
+    running: Annotated[bool, msgspec.Meta(description="false once the scenario has ended")] = True

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-import msgspec
-
-from schemas.base import Float, Message, Quaternion
+from schemas.base import F, Message, Quaternion, S
 
 
 class TruthPose(Message, frozen=True, kw_only=True):
@@ -15,12 +11,12 @@ class TruthPose(Message, frozen=True, kw_only=True):
     TYPE_NAME = "TruthPose"
     VERSION = 1
 
-    x_m: Float
-    y_m: Float
-    z_m: Float
-    q: Quaternion = (1.0, 0.0, 0.0, 0.0)  # body FRD -> NED
-    yaw_rad: Float = 0.0
-    vx_m_s: Float | None = None
-    vy_m_s: Float | None = None
-    vz_m_s: Float | None = None
-    body: Annotated[str, msgspec.Meta(max_length=64)] = ""  # mocap body name or sim object
+    x_m: F("position north, m, world NED")
+    y_m: F("position east, m, world NED")
+    z_m: F("position down, m, world NED")
+    q: Quaternion = (1.0, 0.0, 0.0, 0.0)
+    yaw_rad: F("heading, rad, 0 north, + clockwise") = 0.0
+    vx_m_s: F("velocity north, m/s; null: not measured") | None = None
+    vy_m_s: F("velocity east, m/s; null: not measured") | None = None
+    vz_m_s: F("velocity down, m/s; null: not measured") | None = None
+    body: S("mocap body name or simulated object") = ""

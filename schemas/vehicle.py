@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from schemas.base import Float, Message, Quaternion, Vector3
+from schemas.base import F, Message, Quaternion, S, Vector3
 
 LandedState = Literal["undefined", "on_ground", "in_air", "takeoff", "landing"]
 CommandAction = Literal["arm", "disarm", "offboard", "land", "hold"]
@@ -20,23 +20,23 @@ class VehicleState(Message, frozen=True, kw_only=True):
     TYPE_NAME = "VehicleState"
     VERSION = 1
 
-    x_m: Float  # north of the local origin (take-off point), m
-    y_m: Float  # east, m
-    z_m: Float  # down, m (negative above the origin)
-    vx_m_s: Float  # north velocity, m/s
-    vy_m_s: Float  # east velocity, m/s
-    vz_m_s: Float  # down velocity, m/s
-    q: Quaternion = (1.0, 0.0, 0.0, 0.0)  # attitude (w, x, y, z), body FRD -> NED
-    roll_rad: Float = 0.0
-    pitch_rad: Float = 0.0
-    yaw_rad: Float = 0.0  # heading, 0 north, + clockwise, in (-pi, pi]
-    armed: bool = False
-    flight_mode: Annotated[str, msgspec.Meta(max_length=48, description="decoded PX4 mode, e.g. OFFBOARD, AUTO.LAND, POSCTL")] = "UNKNOWN"
-    landed_state: LandedState = "undefined"
-    battery_remaining_frac: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] | None = None  # 0..1; null: unknown
-    battery_voltage_v: Annotated[float, msgspec.Meta(ge=0.0, le=100.0)] | None = None
-    position_valid: bool = True  # the local position estimate is usable
-    link_ok: bool = True  # the gateway hears the flight controller (false: values are the last known)
+    x_m: F("position north of the local origin (take-off point), m, NED")
+    y_m: F("position east of the local origin, m, NED")
+    z_m: F("position down from the local origin, m, NED (negative above it)")
+    vx_m_s: F("velocity north, m/s, NED")
+    vy_m_s: F("velocity east, m/s, NED")
+    vz_m_s: F("velocity down, m/s, NED")
+    q: Quaternion = (1.0, 0.0, 0.0, 0.0)
+    roll_rad: F("roll, rad, FRD body relative to NED") = 0.0
+    pitch_rad: F("pitch, rad, + nose up") = 0.0
+    yaw_rad: F("heading, rad, 0 north, + clockwise, in (-pi, pi]") = 0.0
+    armed: Annotated[bool, msgspec.Meta(description="motors armed")] = False
+    flight_mode: S("decoded PX4 mode, e.g. OFFBOARD, AUTO.LAND, AUTO.LOITER, POSCTL", 48) = "UNKNOWN"
+    landed_state: Annotated[LandedState, msgspec.Meta(description="PX4's landed state")] = "undefined"
+    battery_remaining_frac: F("battery remaining, 0..1; null: unknown", ge=0.0, le=1.0) | None = None
+    battery_voltage_v: F("battery voltage, V; null: unknown", ge=0.0, le=100.0) | None = None
+    position_valid: Annotated[bool, msgspec.Meta(description="the local position estimate is usable")] = True
+    link_ok: Annotated[bool, msgspec.Meta(description="the gateway hears the flight controller (false: last known values)")] = True
 
 
 class VehicleSetpoint(Message, frozen=True, kw_only=True):
@@ -48,15 +48,15 @@ class VehicleSetpoint(Message, frozen=True, kw_only=True):
     TYPE_NAME = "VehicleSetpoint"
     VERSION = 1
 
-    x_m: Float | None = None
-    y_m: Float | None = None
-    z_m: Float | None = None
-    vx_m_s: Float | None = None
-    vy_m_s: Float | None = None
-    vz_m_s: Float | None = None
-    yaw_rad: Float | None = None  # heading setpoint, 0 north, + clockwise
-    yaw_rate_rad_s: Float | None = None
-    source: Annotated[str, msgspec.Meta(max_length=32)] = "follower"
+    x_m: F("position setpoint north, m, NED; null: not controlled") | None = None
+    y_m: F("position setpoint east, m, NED; null: not controlled") | None = None
+    z_m: F("position setpoint down, m, NED (height h is z = -h); null: not controlled") | None = None
+    vx_m_s: F("velocity setpoint north, m/s, NED; null: not controlled") | None = None
+    vy_m_s: F("velocity setpoint east, m/s, NED; null: not controlled") | None = None
+    vz_m_s: F("velocity setpoint down, m/s, NED; null: not controlled") | None = None
+    yaw_rad: F("heading setpoint, rad, 0 north, + clockwise; null: not controlled") | None = None
+    yaw_rate_rad_s: F("yaw rate setpoint, rad/s, + clockwise; null: not controlled") | None = None
+    source: S("the publishing service", 32) = "follower"
 
     def validate(self) -> None:
         super().validate()
@@ -69,14 +69,14 @@ class VehicleSetpoint(Message, frozen=True, kw_only=True):
 
 
 class VehicleCommand(Message, frozen=True, kw_only=True):
-    """A request to the flight controller (on event). The gateway retransmits and reports the result."""
+    """A request to the flight controller (on event). The gateway retransmits and reports the final result."""
 
     TYPE_NAME = "VehicleCommand"
     VERSION = 1
 
     id: Annotated[int, msgspec.Meta(ge=0, description="unique per source; echoed in the result event")]
-    action: CommandAction
-    source: Annotated[str, msgspec.Meta(max_length=32)] = "follower"
+    action: Annotated[CommandAction, msgspec.Meta(description="what to do")]
+    source: S("the requesting service", 32) = "follower"
 
 
 class VehicleEvent(Message, frozen=True, kw_only=True):
@@ -85,24 +85,24 @@ class VehicleEvent(Message, frozen=True, kw_only=True):
     TYPE_NAME = "VehicleEvent"
     VERSION = 1
 
-    kind: EventKind
-    command_id: int | None = None  # kind command_result: the VehicleCommand.id
-    action: CommandAction | None = None  # kind command_result: the command's action
-    result: CommandResult | None = None  # kind command_result
-    severity: Annotated[int, msgspec.Meta(ge=0, le=7)] | None = None  # MAV_SEVERITY (0 emergency .. 7 debug)
-    text: Annotated[str, msgspec.Meta(max_length=256)] = ""  # status text, reason, new mode ...
+    kind: Annotated[EventKind, msgspec.Meta(description="what happened")]
+    command_id: Annotated[int, msgspec.Meta(ge=0, description="kind command_result: the VehicleCommand.id")] | None = None
+    action: Annotated[CommandAction, msgspec.Meta(description="kind command_result: the command's action")] | None = None
+    result: Annotated[CommandResult, msgspec.Meta(description="kind command_result: the final result")] | None = None
+    severity: Annotated[int, msgspec.Meta(ge=0, le=7, description="MAV_SEVERITY, 0 emergency .. 7 debug")] | None = None
+    text: S("status text, denial reason, new mode ...", 256) = ""
 
 
 class VehicleVision(Message, frozen=True, kw_only=True):
-    """External-vision pose for the flight controller's estimator (30-50 Hz): position NED, attitude FRD->NED."""
+    """External-vision pose for the flight controller's estimator (30-50 Hz): position NED, attitude FRD -> NED."""
 
     TYPE_NAME = "VehicleVision"
     VERSION = 1
 
-    x_m: Float
-    y_m: Float
-    z_m: Float
+    x_m: F("position north, m, NED")
+    y_m: F("position east, m, NED")
+    z_m: F("position down, m, NED")
     q: Quaternion
-    position_variance_m2: Vector3 = (1e-4, 1e-4, 1e-4)
-    angle_variance_rad2: Vector3 = (1e-3, 1e-3, 1e-3)
-    reset_counter: Annotated[int, msgspec.Meta(ge=0, le=255)] = 0
+    position_variance_m2: Annotated[Vector3, msgspec.Meta(description="variance of x, y, z, m^2")] = (1e-4, 1e-4, 1e-4)
+    angle_variance_rad2: Annotated[Vector3, msgspec.Meta(description="variance of roll, pitch, yaw, rad^2")] = (1e-3, 1e-3, 1e-3)
+    reset_counter: Annotated[int, msgspec.Meta(ge=0, le=255, description="incremented when the pose jumps (re-origin)")] = 0
