@@ -1,0 +1,137 @@
+"""FollowerConfig: the follower's control-law constants, mounting, safety limits and timings; presets.
+
+Frames: world = local NED (origin at the take-off point), body FRD, yaw 0 north + clockwise. Heights are
+metres above the NED origin (height = -z_ned). Presets live in ``services/follower/presets/<name>.toml``
+(flat keys of FollowerConfig); ``paper-sim`` and ``paper-real`` reproduce the seed paper's two nodes.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+PRESETS_DIR = Path(__file__).resolve().parent / "presets"
+
+
+def _m(description: str, **kw: Any) -> msgspec.Meta:
+    return msgspec.Meta(description=description, **kw)
+
+
+class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_fields=True):
+    """Every constant of the follower. Units are in the names; see the field descriptions."""
+
+    name: Annotated[str, _m("name of the configuration (preset name), shown in follower/status", max_length=64)] = "custom"
+    # --- the paper's control law (Sec. II.A) ---------------------------------------------------------------
+    following_distance_m: Annotated[float, _m("wanted planar range rho_w to the target, m", gt=0.0, le=50.0)] = 1.5
+    flight_height_m: Annotated[float, _m("flight height z_w above the NED origin, m (z setpoint = -this)", gt=0.0, le=100.0)] = 2.0
+    tag_height_m: Annotated[float, _m("height h_t of the target's tag above the ground, m", ge=-10.0, le=10.0)] = 0.0
+    antenna_height_m: Annotated[float, _m("height h_d of the UWB antenna above the flight controller, m", ge=-2.0, le=2.0)] = 0.0
+    kp: Annotated[float, _m("proportional gain K_p, (m/s)/m", ge=0.0, le=100.0)] = 1.5
+    kd: Annotated[float, _m("derivative gain K_d, (m/s)/(m/s)", ge=0.0, le=100.0)] = 0.3
+    ki: Annotated[float, _m("integral gain K_i, (m/s)/(m s)", ge=0.0, le=100.0)] = 0.6
+    nominal_dt_s: Annotated[float, _m("loop period used for the integral term of the first sample (no previous stamp), s", gt=0.0, le=1.0)] = 0.1
+    integral_latch_m: Annotated[float, _m("integral switched on the first time |d| <= this, m; null: always on", ge=0.0, le=10.0)] | None = None
+    heading_every_n: Annotated[int, _m("use the AoA for the bearing every n-th control step (else theta = yaw); 1: every step", ge=1, le=100)] = 1
+    takeoff_tolerance_m: Annotated[float, _m("take-off done when |height - flight_height| <= this, m", gt=0.0, le=5.0)] = 0.05
+    takeoff_timeout_s: Annotated[float, _m("land when the take-off height is not reached within this, s", gt=0.0, le=600.0)] = 30.0
+    # --- mounting of the UWB module -------------------------------------------------------------------------
+    aoa_sign: Annotated[Literal[1, -1], _m("+1: module AoA is + clockwise like FRD yaw; -1: mounted upside down / mirrored")] = 1
+    antenna_yaw_offset_rad: Annotated[float, _m("yaw of the antenna face relative to body x (FRD), rad, + clockwise", ge=-math.pi, le=math.pi)] = 0.0
+    tag: Annotated[str, _m("tag (responder) address to follow; null: any tag", max_length=32)] | None = "0x0001"
+    calibration_file: Annotated[str | None, _m("UWB calibration JSON written by `uwbf uwb characterize`; null: none (not applied by the paper law)")] = None
+    # --- safety ---------------------------------------------------------------------------------------------
+    max_speed_m_s: Annotated[float, _m("maximum commanded horizontal speed, m/s (direction kept)", gt=0.0, le=20.0)] = 3.0
+    max_yaw_rate_rad_s: Annotated[float, _m("maximum rate of change of the yaw setpoint, rad/s", gt=0.0, le=20.0)] = 1.5
+    min_distance_m: Annotated[float, _m("inside this planar range no velocity component toward the target is commanded, m", ge=0.0, le=50.0)] = 0.5
+    geofence_radius_m: Annotated[float, _m("horizontal geofence radius around the take-off point, m", gt=0.0, le=10000.0)] = 30.0
+    geofence_floor_m: Annotated[float, _m("minimum height once the take-off is done, m", ge=-10.0, le=1000.0)] = 0.1
+    geofence_ceiling_m: Annotated[float, _m("maximum height, m", gt=0.0, le=1000.0)] = 10.0
+    geofence_hover_s: Annotated[float, _m("after leaving the geofence: hover this long, then land, s", ge=0.0, le=60.0)] = 1.0
+    low_battery_frac: Annotated[float, _m("land when VehicleState.battery_remaining_frac drops below this (0..1)", ge=0.0, le=1.0)] = 0.15
+    max_range_m: Annotated[float, _m("a slant range above this is absurd and rejected, m", gt=0.0, le=1000.0)] = 100.0
+    max_future_s: Annotated[float, _m("a sample stamped more than this after now is rejected, s", ge=0.0, le=60.0)] = 1.0
+    # --- loss timings ---------------------------------------------------------------------------------------
+    hover_after_s: Annotated[float, _m("hover when the latest valid UWB sample is older than this, s", gt=0.0, le=60.0)] = 0.5
+    land_after_s: Annotated[float, _m("land when the latest valid UWB sample is older than this, s", gt=0.0, le=600.0)] = 3.0
+    vehicle_stale_s: Annotated[float, _m("vehicle state older than this is stale (hover while flying), s", gt=0.0, le=60.0)] = 0.5
+    # --- start-up and commands ------------------------------------------------------------------------------
+    stream_before_offboard_s: Annotated[float, _m("stream setpoints this long before asking for offboard, s", ge=1.0, le=30.0)] = 1.0
+    command_timeout_s: Annotated[float, _m("no final result on vehicle/event within this counts as a timeout, s", gt=0.0, le=60.0)] = 5.0
+    command_retry_wait_s: Annotated[float, _m("wait after a denied / failed / timed-out command before trying again, s", ge=0.0, le=60.0)] = 1.0
+    command_retries: Annotated[int, _m("retries of a denied command before giving up (and landing)", ge=0, le=20)] = 3
+
+    def __post_init__(self) -> None:
+        for f in self.__struct_fields__:
+            v = getattr(self, f)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"config field `{f}` must be finite, got {v!r}")
+        if self.geofence_ceiling_m <= self.geofence_floor_m:
+            raise ValueError("config field `geofence_ceiling_m` must be above geofence_floor_m")
+        if not self.geofence_floor_m < self.flight_height_m < self.geofence_ceiling_m:
+            raise ValueError("config field `flight_height_m` must lie between geofence_floor_m and geofence_ceiling_m")
+        if self.land_after_s <= self.hover_after_s:
+            raise ValueError("config field `land_after_s` must be longer than hover_after_s")
+        if self.min_distance_m >= self.following_distance_m:
+            raise ValueError("config field `min_distance_m` must be below following_distance_m")
+
+    def with_overrides(self, overrides: dict[str, Any]) -> "FollowerConfig":
+        """A copy with ``overrides`` applied and validated (strings are converted: "1.5" -> 1.5).
+
+        Raises ValueError naming the field for an unknown field or a bad value.
+        """
+        data = msgspec.structs.asdict(self)
+        for k, v in overrides.items():
+            if k not in data:
+                raise ValueError(f"unknown config field `{k}` (known: {', '.join(sorted(data))})")
+            data[k] = _coerce(v)
+        return _convert(data, "overrides")
+
+
+def _coerce(v: Any) -> Any:
+    """Text from a command line: 'null'/'none' -> None, numbers stay text (msgspec converts them)."""
+    if isinstance(v, str) and v.strip().lower() in ("null", "none"):
+        return None
+    return v
+
+
+def _convert(data: dict[str, Any], origin: str) -> FollowerConfig:
+    try:
+        return msgspec.convert(data, FollowerConfig, strict=False)
+    except msgspec.ValidationError as exc:
+        text = str(exc)
+        if " - at `$." in text:
+            msg, _, where = text.rpartition(" - at `$.")
+            field = where.rstrip("`").split("[")[0]
+            raise ValueError(f"config field `{field}` ({origin}): {msg}") from None
+        raise ValueError(f"config ({origin}): {text}") from None
+    except ValueError as exc:
+        raise ValueError(f"{exc} ({origin})") from None
+
+
+def preset_names() -> list[str]:
+    return sorted(p.stem for p in PRESETS_DIR.glob("*.toml"))
+
+
+def load_preset(name_or_path: str) -> FollowerConfig:
+    """A preset by name (``paper-sim``) or a TOML file by path; raises ValueError naming what is wrong."""
+    path = Path(name_or_path)
+    if name_or_path.endswith(".toml") or "/" in name_or_path:
+        origin = str(path)
+    else:
+        path = PRESETS_DIR / f"{name_or_path}.toml"
+        origin = f"preset {name_or_path!r}"
+        if not path.is_file():
+            raise ValueError(f"unknown follower config {name_or_path!r}: presets are {', '.join(preset_names())}, or give a .toml path")
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise ValueError(f"cannot read follower config {origin}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"follower config {origin} is not valid TOML: {exc}") from None
+    data.setdefault("name", path.stem)
+    return _convert(data, origin)
