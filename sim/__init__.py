@@ -1,0 +1,1 @@
+"""The simulated world: vehicle model, targets, UWB sensor models, world service, devices, evaluation."""

@@ -1,0 +1,1 @@
+"""Device-level twins: Qorvo UART pty, MAVLink vehicle, fake QTM RT server."""

@@ -1,0 +1,126 @@
+"""Planar paths made of straight lines, arcs and sharp turns, walked with a speed profile (pure geometry).
+
+Frame: world NED, planar part (x north, y east); heading 0 north, + clockwise, so a positive turn is to
+the right. A path is parametrised by arc length s (m); ``SpeedProfile`` maps time (s) to s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class _Seg:
+    s0: float  # arc length at the segment's start, m
+    length: float  # m
+    x0: float
+    y0: float
+    h0: float  # heading at the start, rad
+    k: float  # signed curvature, 1/m (+: turning right / clockwise); 0: straight
+
+
+class Path:
+    """A chain of segments from a start point and heading. Build with ``line``, ``arc`` and ``turn``."""
+
+    def __init__(self, x0_m: float, y0_m: float, heading0_rad: float) -> None:
+        self._segs: list[_Seg] = []
+        self._x, self._y, self._h = float(x0_m), float(y0_m), float(heading0_rad)
+        self.start = (float(x0_m), float(y0_m))
+        self.length_m = 0.0
+
+    def turn(self, dheading_rad: float) -> "Path":
+        """A sharp turn on the spot (zero length), + clockwise."""
+        self._h += dheading_rad
+        return self
+
+    def line(self, length_m: float) -> "Path":
+        self._add(length_m, 0.0)
+        return self
+
+    def arc(self, radius_m: float, dheading_rad: float) -> "Path":
+        """An arc of ``radius_m`` turning by ``dheading_rad`` (+ right / clockwise)."""
+        if radius_m <= 0:
+            raise ValueError("arc radius must be > 0")
+        length = abs(dheading_rad) * radius_m
+        self._add(length, math.copysign(1.0 / radius_m, dheading_rad))
+        return self
+
+    def _add(self, length: float, k: float) -> None:
+        if length <= 0:
+            return
+        seg = _Seg(self.length_m, float(length), self._x, self._y, self._h, k)
+        self._segs.append(seg)
+        (self._x, self._y), self._h = self._at(seg, length)
+        self.length_m += length
+
+    @staticmethod
+    def _at(seg: _Seg, u: float) -> tuple[tuple[float, float], float]:
+        h = seg.h0 + seg.k * u
+        if seg.k == 0.0:
+            return (seg.x0 + u * math.cos(seg.h0), seg.y0 + u * math.sin(seg.h0)), h
+        return (seg.x0 + (math.sin(h) - math.sin(seg.h0)) / seg.k, seg.y0 - (math.cos(h) - math.cos(seg.h0)) / seg.k), h
+
+    @property
+    def end_heading_rad(self) -> float:
+        return self._h
+
+    def at(self, s_m: float) -> tuple[np.ndarray, float]:
+        """(position (x, y) m, heading rad) at arc length ``s_m`` (clamped to the path)."""
+        if not self._segs:
+            return np.array(self.start), self._h
+        s = min(max(s_m, 0.0), self.length_m)
+        seg = self._segs[-1]
+        for cand in self._segs:  # few segments: a linear scan is fine
+            if s < cand.s0 + cand.length:
+                seg = cand
+                break
+        (x, y), h = self._at(seg, s - seg.s0)
+        return np.array([x, y]), h
+
+
+class SpeedProfile:
+    """Still for ``still_s``, then ``speed_m_s`` until ``length_m`` is walked, then still again.
+
+    ``accel_m_s2`` > 0 ramps the speed up and down at that acceleration; 0 (default) steps it, like the
+    paper's Gazebo actor.
+    """
+
+    def __init__(self, length_m: float, still_s: float, speed_m_s: float, accel_m_s2: float = 0.0) -> None:
+        if speed_m_s <= 0:
+            raise ValueError("speed must be > 0")
+        self.length_m = float(length_m)
+        self.still_s = float(still_s)
+        self.v = float(speed_m_s)
+        self.a = float(accel_m_s2)
+        if self.a > 0:
+            ramp_len = self.v * self.v / (2 * self.a)
+            if 2 * ramp_len > self.length_m:  # never reaches full speed: a triangle profile
+                self.v = math.sqrt(self.a * self.length_m)
+                ramp_len = self.length_m / 2
+            self.t_ramp = self.v / self.a
+            self.ramp_len = ramp_len
+        else:
+            self.t_ramp = 0.0
+            self.ramp_len = 0.0
+        cruise = self.length_m - 2 * self.ramp_len
+        self.t_cruise = cruise / self.v
+        self.duration_s = 2 * self.t_ramp + self.t_cruise  # moving time
+        self.end_s = self.still_s + self.duration_s
+
+    def s_and_speed(self, t: float) -> tuple[float, float]:
+        """(arc length m, speed m/s) at time ``t``."""
+        tau = t - self.still_s
+        if tau <= 0:
+            return 0.0, 0.0
+        if tau >= self.duration_s:
+            return self.length_m, 0.0
+        if tau < self.t_ramp:
+            return 0.5 * self.a * tau * tau, self.a * tau
+        tau2 = tau - self.t_ramp
+        if tau2 < self.t_cruise:
+            return self.ramp_len + self.v * tau2, self.v
+        tau3 = tau2 - self.t_cruise
+        return self.ramp_len + self.v * self.t_cruise + self.v * tau3 - 0.5 * self.a * tau3 * tau3, self.v - self.a * tau3
