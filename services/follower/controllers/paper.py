@@ -1,0 +1,104 @@
+"""The seed paper's control law (Sec. II.A, eqs. 3, 6, 7, 8), with the real node's latch and heading decimation.
+
+rho* = sqrt(rho^2 - dh^2), dh = (-z_ned + h_d) - h_t                       (eq. 3; none when rho <= |dh|)
+d_k = rho* - rho_w;  I_k = I_{k-1} + d_k
+V_s = Kp d_k + Kd (d_k - d_{k-1}) / dt + Ki I_k dt, dt = stamp_k - stamp_{k-1}  (eq. 6; first sample: no derivative)
+theta = alpha + psi                                                        (eq. 8)
+(vx, vy) = V_s (cos theta, sin theta) in NED                               (eq. 7); yaw setpoint theta; z = -z_w
+"""
+
+from __future__ import annotations
+
+import math
+
+from schemas.vehicle import VehicleState
+from services.follower.config import FollowerConfig
+from services.follower.controllers.base import ControlCommand, MountedMeasurement
+
+
+def wrap_pi(a: float) -> float:
+    """An angle wrapped into (-pi, pi], rad."""
+    w = math.fmod(a + math.pi, 2.0 * math.pi)
+    if w <= 0.0:
+        w += 2.0 * math.pi
+    return w - math.pi
+
+
+def antenna_height_above_tag_m(z_ned_m: float, antenna_height_m: float, tag_height_m: float) -> float:
+    """dh = (-z_ned + h_d) - h_t: height of the antenna above the tag, m."""
+    return (-z_ned_m + antenna_height_m) - tag_height_m
+
+
+def planar_range_m(slant_range_m: float, dh_m: float) -> float | None:
+    """Eq. 3: the planar range rho* from the slant range, m; None when rho <= |dh| (no planar solution)."""
+    if slant_range_m <= abs(dh_m):
+        return None
+    return math.sqrt(slant_range_m * slant_range_m - dh_m * dh_m)
+
+
+def pid_speed_m_s(kp: float, kd: float, ki: float, d_m: float, d_prev_m: float | None, integral_m: float, dt_s: float | None, integral_dt_s: float) -> float:
+    """Eq. 6: V_s, m/s. No derivative term when there is no previous error or dt is unknown."""
+    v = kp * d_m + ki * integral_m * integral_dt_s
+    if d_prev_m is not None and dt_s is not None and dt_s > 0.0:
+        v += kd * (d_m - d_prev_m) / dt_s
+    return v
+
+
+class PaperController:
+    """The paper's law. State: previous error and stamp, integral I_k, latch, step counter."""
+
+    name = "paper"
+
+    def __init__(self, config: FollowerConfig) -> None:
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        self._d_prev: float | None = None
+        self._stamp_prev: float | None = None
+        self._integral_m = 0.0
+        self._integral_on = self.config.integral_latch_m is None
+        self._steps = 0
+
+    def on_tick(self, vehicle: VehicleState, now: float) -> ControlCommand | None:
+        return None  # the paper's law acts on measurements only
+
+    def on_measurement(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> ControlCommand | None:
+        c = self.config
+        z_cmd = -c.flight_height_m
+        yaw = vehicle.yaw_rad
+        dh = antenna_height_above_tag_m(vehicle.z_m, c.antenna_height_m, c.tag_height_m)
+        rho = planar_range_m(m.range_m, dh)
+        status: dict = {"aoa_rad": m.aoa_rad, "z_cmd_m": z_cmd}
+        bearing = None if m.aoa_rad is None else wrap_pi(m.aoa_rad + yaw)  # eq. 8 with the measured angle
+        if rho is None:
+            # the tag is (nearly) below the antenna: no planar range; hold still, keep the heading
+            status.update(planar_range_m=None, theta_rad=bearing, speed_cmd_m_s=0.0, integral_m_s=self._integral_m)
+            return ControlCommand(vx_m_s=0.0, vy_m_s=0.0, z_m=z_cmd, yaw_rad=yaw, status=status)
+        d = rho - c.following_distance_m
+        dt = None if self._stamp_prev is None else m.stamp - self._stamp_prev
+        if dt is not None and dt <= 0.0:
+            dt = None
+        if not self._integral_on and c.integral_latch_m is not None and abs(d) <= c.integral_latch_m:
+            self._integral_on = True  # the real node: switched on once, kept on
+        if self._integral_on:
+            self._integral_m += d
+        v_s = pid_speed_m_s(c.kp, c.kd, c.ki, d, self._d_prev, self._integral_m, dt, dt if dt is not None else c.nominal_dt_s)
+        use_aoa = bearing is not None and self._steps % c.heading_every_n == 0
+        theta = bearing if use_aoa else wrap_pi(yaw)
+        self._steps += 1
+        self._d_prev = d
+        self._stamp_prev = m.stamp
+        vx = v_s * math.cos(theta)
+        vy = v_s * math.sin(theta)
+        status.update(
+            planar_range_m=rho,
+            range_error_m=d,
+            theta_rad=theta,
+            speed_cmd_m_s=v_s,
+            integral_m_s=self._integral_m,
+        )
+        if bearing is not None:
+            status["target_x_m"] = vehicle.x_m + rho * math.cos(bearing)
+            status["target_y_m"] = vehicle.y_m + rho * math.sin(bearing)
+        return ControlCommand(vx_m_s=vx, vy_m_s=vy, z_m=z_cmd, yaw_rad=theta, status=status)
