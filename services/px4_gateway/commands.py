@@ -1,0 +1,172 @@
+"""Commands: a VehicleCommand action as COMMAND_LONG, and the tracker that owns retransmission and acks.
+
+Acknowledgement rule (PX4 answers some commands twice, e.g. DO_SET_MODE OFFBOARD without a setpoint
+stream: ACK 0 then ACK 1): the first final ACK (anything but IN_PROGRESS) opens a settle window
+(``settle_s``, default 0.15 s); every further ACK of the same command within it replaces the result, and
+STATUSTEXTs arriving until the window closes are the reason. The command's result is the LAST ack of the
+window (so ACK 0 then ACK 1 reports temporarily_rejected). IN_PROGRESS stops retransmission and waits up
+to ``in_progress_timeout_s`` for the final ack. Without any ack the command is resent every ``retry_s``
+with ``confirmation`` incremented, ``attempts`` times in all, then reported as timeout. A new command with
+the same MAVLink command id supersedes a pending one (reported cancelled), because acks carry only the
+command id. Pure: time is an argument.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from services.px4_gateway.modes import AUTO_SUB_MODES, MAIN_AUTO
+
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+
+MAV_RESULT_NAMES = {
+    0: "accepted",
+    1: "temporarily_rejected",
+    2: "denied",
+    3: "unsupported",
+    4: "failed",
+    5: "in_progress",
+    6: "cancelled",
+}
+MAV_RESULT_IN_PROGRESS = 5
+
+_NAN = math.nan
+_LOITER = next(k for k, v in AUTO_SUB_MODES.items() if v == "LOITER")
+
+
+def command_for_action(action: str) -> tuple[int, tuple[float, float, float, float, float, float, float]]:
+    """(MAV_CMD, params p1..p7) of a VehicleCommand action; raises KeyError for an unknown action."""
+    table = {
+        "arm": (MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        "disarm": (MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        "offboard": (MAV_CMD_DO_SET_MODE, (1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        "hold": (MAV_CMD_DO_SET_MODE, (1.0, float(MAIN_AUTO), float(_LOITER), 0.0, 0.0, 0.0, 0.0)),
+        "land": (MAV_CMD_NAV_LAND, (_NAN,) * 7),
+    }
+    return table[action]
+
+
+def result_name(mav_result: int) -> str:
+    """schemas CommandResult for a MAV_RESULT code (an unknown code counts as failed)."""
+    return MAV_RESULT_NAMES.get(int(mav_result), "failed")
+
+
+@dataclass
+class Pending:
+    command_id: int | None  # the VehicleCommand id; None for the gateway's own commands
+    action: str
+    mav_command: int
+    params: tuple
+    first_sent: float
+    last_sent: float
+    attempts: int = 1
+    acks: list[int] = field(default_factory=list)
+    texts: list[str] = field(default_factory=list)
+    settle_until: float | None = None
+    in_progress_since: float | None = None
+
+    @property
+    def confirmation(self) -> int:
+        return self.attempts - 1
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """The final result of one command."""
+
+    command_id: int | None
+    action: str
+    mav_command: int
+    result: str  # schemas CommandResult
+    acks: tuple[int, ...]
+    text: str
+    attempts: int
+
+
+class CommandTracker:
+    """Pending COMMAND_LONGs by MAVLink command id."""
+
+    def __init__(self, retry_s: float = 1.0, attempts: int = 3, settle_s: float = 0.15, in_progress_timeout_s: float = 10.0) -> None:
+        self.retry_s = retry_s
+        self.attempts = attempts
+        self.settle_s = settle_s
+        self.in_progress_timeout_s = in_progress_timeout_s
+        self.pending: dict[int, Pending] = {}
+
+    def submit(self, now: float, action: str, command_id: int | None = None, mav_command: int | None = None,
+               params: tuple | None = None) -> tuple[Pending, list[Outcome]]:
+        """Registers a command about to be sent at ``now``; returns it and the outcome of one it superseded."""
+        if mav_command is None or params is None:
+            mav_command, params = command_for_action(action)
+        superseded: list[Outcome] = []
+        old = self.pending.pop(mav_command, None)
+        if old is not None:
+            superseded.append(self._finish(old, "cancelled", extra="superseded by a newer command"))
+        p = Pending(command_id, action, mav_command, tuple(params), first_sent=now, last_sent=now)
+        self.pending[mav_command] = p
+        return p, superseded
+
+    def on_ack(self, now: float, mav_command: int, result: int) -> bool:
+        """An ack arrived; True if it belonged to a pending command."""
+        p = self.pending.get(int(mav_command))
+        if p is None:
+            return False
+        p.acks.append(int(result))
+        if int(result) == MAV_RESULT_IN_PROGRESS:
+            if p.in_progress_since is None:
+                p.in_progress_since = now
+        elif p.settle_until is None:
+            p.settle_until = now + self.settle_s
+        return True
+
+    def on_status_text(self, now: float, text: str) -> None:
+        """A STATUSTEXT arrived: a reason for every command that was sent and has not been reported yet."""
+        for p in self.pending.values():
+            if text not in p.texts:
+                p.texts.append(text)
+
+    def poll(self, now: float) -> tuple[list[Pending], list[Outcome]]:
+        """(commands to resend now, with attempts already incremented; commands that are finished)."""
+        resend: list[Pending] = []
+        done: list[Outcome] = []
+        for key, p in list(self.pending.items()):
+            if p.settle_until is not None:
+                if now >= p.settle_until:
+                    del self.pending[key]
+                    done.append(self._finish(p, result_name(p.acks[-1])))
+                continue
+            if p.in_progress_since is not None:
+                if now - p.in_progress_since >= self.in_progress_timeout_s:
+                    del self.pending[key]
+                    done.append(self._finish(p, "timeout", extra="no final ack after in_progress"))
+                continue
+            if now - p.last_sent >= self.retry_s:
+                if p.attempts >= self.attempts:
+                    del self.pending[key]
+                    done.append(self._finish(p, "timeout", extra=f"no ack after {p.attempts} attempts"))
+                else:
+                    p.attempts += 1
+                    p.last_sent = now
+                    resend.append(p)
+        return resend, done
+
+    def cancel_all(self, reason: str) -> list[Outcome]:
+        out = [self._finish(p, "cancelled", extra=reason) for p in self.pending.values()]
+        self.pending.clear()
+        return out
+
+    @staticmethod
+    def _finish(p: Pending, result: str, extra: str = "") -> Outcome:
+        parts = list(p.texts)
+        if extra:
+            parts.append(extra)
+        text = "; ".join(parts)
+        if len(text) > 256:
+            text = text[:253] + "..."
+        return Outcome(p.command_id, p.action, p.mav_command, result, tuple(p.acks), text, p.attempts)
