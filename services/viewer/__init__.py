@@ -1,0 +1,1 @@
+"""The Rerun live view (`uwbf viewer`): entity paths, per-message logging, blueprint, service."""

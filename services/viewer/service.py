@@ -1,0 +1,173 @@
+"""`uwbf viewer`: subscribes to every vehicle and logs to Rerun (3-D NED scene, the paper's plots, text log).
+
+Sinks (any combination, at least one): ``--serve-web PORT`` (a gRPC server on ``--grpc-port`` plus the web
+viewer on PORT, no browser is opened), ``--connect-viewer URL`` (a running viewer, e.g.
+``rerun+http://127.0.0.1:9876/proxy``), ``--save FILE.rrd``, ``--spawn`` (the native viewer; needs a display).
+Zenoh callbacks only queue samples; one loop in this process logs them (logging never runs in a control loop).
+"""
+
+from __future__ import annotations
+
+import queue
+import time
+import uuid
+from typing import Annotated
+
+import msgspec
+import rerun as rr
+
+from schemas.keys import ALL_VEHICLES, TOPIC_TYPES, alive_key, vehicle_key
+from services.runtime import CommonSettings, RateLimitedLog, ServiceContext, load_settings, run_service
+from services.runtime.bus import Received
+from services.runtime.logs import get_logger, setup_logging
+from services.viewer.blueprint import make_blueprint
+from services.viewer.scene import SceneLogger
+
+Port = Annotated[int, msgspec.Meta(ge=1, le=65535)]
+
+# topics the viewer shows (setpoints and vision poses are summarised by follower/status and vehicle/state)
+SHOWN_TOPICS = [t for t in TOPIC_TYPES if t not in ("vehicle/setpoint", "vehicle/vision")]
+
+
+class ViewerSettings(CommonSettings, kw_only=True):
+    """The Rerun live view of every vehicle."""
+
+    serve_web: Annotated[Port | None, msgspec.Meta(description="serve the web viewer on this port (plus a gRPC server on grpc_port)")] = None
+    grpc_port: Annotated[Port, msgspec.Meta(description="port of the gRPC server the web viewer reads from")] = 9876
+    grpc_public_url: Annotated[str | None, msgspec.Meta(description="gRPC URL the browser should use (default rerun+http://127.0.0.1:GRPC_PORT/proxy)")] = None
+    connect_viewer: Annotated[str | None, msgspec.Meta(description="URL of a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")] = None
+    save: Annotated[str | None, msgspec.Meta(description="write the recording to this .rrd file")] = None
+    spawn: Annotated[bool, msgspec.Meta(description="spawn the native Rerun viewer (needs a display)")] = False
+    spawn_port: Port = 9877
+    watch: Annotated[list[str], msgspec.Meta(description="vehicles to show (default: every vehicle)")] = []
+    recording_id: Annotated[str | None, msgspec.Meta(description="Rerun recording id (default: random)")] = None
+    trail_points: Annotated[int, msgspec.Meta(ge=2, le=100000, description="points kept per trail")] = 600
+    trail_period_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0, description="sample time between trail updates, s")] = 0.2
+    aoa_sign: Annotated[float, msgspec.Meta(ge=-1.0, le=1.0, description="UWB mounting sign used to draw the ray (+1 or -1)")] = 1.0
+    aoa_offset_rad: Annotated[float, msgspec.Meta(ge=-3.15, le=3.15, description="UWB antenna yaw offset used to draw the ray, rad")] = 0.0
+    queue_max: Annotated[int, msgspec.Meta(ge=10, le=10_000_000, description="samples queued before the oldest are dropped")] = 20000
+    flush_period_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0, description="how often the sinks are flushed, s")] = 1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.aoa_sign not in (-1.0, 1.0):
+            raise ValueError("must be +1 or -1 - at `$.aoa_sign`")
+        if self.serve_web is not None and self.serve_web == self.grpc_port:
+            raise ValueError(f"the web viewer and the gRPC server cannot share port {self.grpc_port} - at `$.grpc_port`")
+
+
+def open_recording(settings: ViewerSettings) -> rr.RecordingStream:
+    """A recording stream with the sinks the settings ask for; raises ValueError naming the setting."""
+    sinks: list = []
+    if settings.save:
+        sinks.append(rr.FileSink(settings.save))
+    if settings.connect_viewer:
+        if not settings.connect_viewer.startswith(("rerun://", "rerun+http://", "rerun+https://", "http://", "https://")):
+            raise ValueError(f"setting `connect_viewer`: {settings.connect_viewer!r} is not a Rerun URL (rerun+http://HOST:PORT/proxy)")
+        sinks.append(rr.GrpcSink(settings.connect_viewer))
+    if settings.serve_web is not None:
+        sinks.append(rr.GrpcServerSink(port=settings.grpc_port))
+    if settings.spawn:
+        rr.spawn(port=settings.spawn_port, connect=False)
+        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{settings.spawn_port}/proxy"))
+    if not sinks:
+        raise ValueError("no sink: give --serve-web PORT, --connect-viewer URL, --save FILE.rrd or --spawn (settings `serve_web`, `connect_viewer`, `save`, `spawn`)")
+    rec = rr.RecordingStream("uwb-follow", recording_id=settings.recording_id or str(uuid.uuid4()))
+    rec.set_sinks(*sinks, default_blueprint=make_blueprint(settings.watch))
+    if settings.serve_web is not None:
+        url = settings.grpc_public_url or f"rerun+http://127.0.0.1:{settings.grpc_port}/proxy"
+        rr.serve_web_viewer(web_port=settings.serve_web, open_browser=False, connect_to=url)
+    return rec
+
+
+def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
+    """Subscribes, then logs queued samples until stopped; flushes the sinks periodically and at the end."""
+    settings: ViewerSettings = ctx.settings
+    warn = RateLimitedLog(ctx.log)
+    logger = SceneLogger(rec, settings.trail_points, settings.trail_period_s, settings.aoa_sign, settings.aoa_offset_rad)
+    samples: queue.Queue[tuple[Received, float]] = queue.Queue(maxsize=settings.queue_max)
+    dropped = 0
+
+    def on_sample(r: Received) -> None:
+        nonlocal dropped
+        try:
+            samples.put_nowait((r, time.time()))
+        except queue.Full:
+            dropped += 1
+            warn.warn("queue", "viewer queue full: dropped %d samples so far", dropped)
+
+    vehicles = settings.watch or [ALL_VEHICLES]
+    for v in vehicles:
+        for topic in SHOWN_TOPICS:
+            ctx.bus.subscribe(vehicle_key(v, topic), on_sample)
+    token = ctx.session.liveliness().declare_token(alive_key(ctx.settings.vehicle, "viewer"))
+    known: set[str] = set()
+    last_flush = time.monotonic()
+
+    def log_batch(batch: list[tuple[Received, float]]) -> None:
+        for r, wall in batch:
+            try:
+                logger.log(r.key, r.msg, wall)
+            except Exception as exc:  # a logging bug must not stop the view
+                warn.warn("log:" + r.key, "could not log a sample on %s: %s", r.key, exc)
+        if set(logger.vehicles) != known:
+            known.update(logger.vehicles)
+            rec.send_blueprint(make_blueprint(sorted(known)))
+            ctx.log.info("showing vehicle(s) %s", ", ".join(sorted(known)))
+
+    try:
+        while not ctx.stop.is_set():
+            try:
+                batch = [samples.get(timeout=0.1)]
+            except queue.Empty:
+                batch = []
+            while batch and len(batch) < 2000:
+                try:
+                    batch.append(samples.get_nowait())
+                except queue.Empty:
+                    break
+            if batch:
+                log_batch(batch)
+            ctx.health.update({"dropped": dropped, **logger.stats.as_dict(), "vehicles": sorted(known)})
+            if time.monotonic() - last_flush >= settings.flush_period_s:
+                rec.flush(timeout_sec=2.0)
+                last_flush = time.monotonic()
+    finally:
+        ctx.bus.close()  # no more callbacks; log what is still queued
+        rest = []
+        while True:
+            try:
+                rest.append(samples.get_nowait())
+            except queue.Empty:
+                break
+        if rest:
+            log_batch(rest)
+        rec.flush(timeout_sec=5.0)
+        try:
+            token.undeclare()
+        except Exception:
+            pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    settings, _ = load_settings(ViewerSettings, "viewer", argv)
+    setup_logging(settings.log_level)
+    log = get_logger("viewer")
+    try:
+        rec = open_recording(settings)
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    except Exception as exc:  # a sink that cannot start (port in use, viewer binary missing)
+        log.error("cannot start the Rerun sinks: %s", exc)
+        return 1
+    if settings.serve_web is not None:
+        log.info("web viewer on http://0.0.0.0:%d (gRPC %d)", settings.serve_web, settings.grpc_port)
+    try:
+        return run_service("viewer", settings, lambda ctx: run_viewer(ctx, rec), claim=False)
+    finally:
+        try:
+            rec.flush(timeout_sec=5.0)
+            rec.disconnect()
+        except Exception:
+            pass
