@@ -1,0 +1,103 @@
+"""`uwbf evaluate --scenario NAME [--seeds N] [--seed S] [--controller C] [--config P] [--sensor S] [--out DIR] [--json]`.
+
+Runs the scenario in lockstep in this process for N seeds (S, S+1, ...; default the scenario's seed), writes
+the run folder (metrics.json, report.md, the paper's figures for the first seed) and prints a summary on
+stderr; with ``--json`` prints ONE JSON object on stdout (the summary: each metric {"mean", "worst"}) and
+nothing else there. A bad scenario or setting exits 2 naming it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from sim.evaluate.run_folder import _clean, default_run_dir, write_run_folder
+from sim.scenarios import ScenarioError
+
+
+def build_parser(prog: str = "uwbf evaluate") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description="Run a scenario in-process (lockstep) over seeds; metrics, figures, report.")
+    p.add_argument("--scenario", default="paper-sim", help="scenario name (sim/scenarios/NAME.toml) or a .toml path")
+    p.add_argument("--seeds", type=int, default=1, help="number of seeds (default 1)")
+    p.add_argument("--seed", type=int, default=None, help="first seed (default: the scenario's)")
+    p.add_argument("--controller", default=None, help="controller: paper | uwbf (overrides the scenario)")
+    p.add_argument("--config", default=None, help="follower preset name or TOML path (overrides the scenario)")
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="follower config override (repeatable)")
+    p.add_argument("--sensor", default=None, help="sensor model (gaussian|firmware|measured) or a TOML file with [sensor]")
+    p.add_argument("--duration", type=float, default=None, help="override the scenario's duration, s")
+    p.add_argument("--out", default=None, help="run folder (default runs/<scenario>-<time>/)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
+    p.add_argument("--no-write", action="store_true", help="write no run folder")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the summary) on stdout")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    from sim.evaluate import resolve, run_scenario, summarize
+
+    if args.seeds < 1:
+        print("uwbf evaluate: setting `seeds` (--seeds) must be >= 1", file=sys.stderr)
+        return 2
+    overrides = {}
+    for item in args.set:
+        k, sep, v = item.partition("=")
+        if not sep or not k:
+            print(f"uwbf evaluate: setting `set` (--set): expected FIELD=VALUE, got {item!r}", file=sys.stderr)
+            return 2
+        overrides[k.strip()] = v.strip()
+    try:
+        sc = resolve(args.scenario, controller=args.controller, config=args.config, sensor=args.sensor)
+        if args.duration is not None:
+            sc = sc.with_overrides(duration_s=args.duration)
+        from sim.world import follower_config
+
+        fcfg = follower_config(sc)
+        if overrides:
+            fcfg.with_overrides(overrides)
+    except (ScenarioError, ValueError) as exc:
+        print(f"uwbf evaluate: {exc}", file=sys.stderr)
+        return 2
+    first = sc.seed if args.seed is None else args.seed
+    results = []
+    t_wall = time.perf_counter()
+    for k in range(args.seeds):
+        seed = first + k
+        t1 = time.perf_counter()
+        try:
+            r = run_scenario(sc, seed, config_overrides=overrides or None)
+        except ValueError as exc:  # a bad target / sensor / vehicle table
+            print(f"uwbf evaluate: {exc}", file=sys.stderr)
+            return 2
+        dt = time.perf_counter() - t1
+        m = r.metrics
+        print(
+            f"seed {seed}: loc max x {_f(m['loc_err_max_x_m'])} y {_f(m['loc_err_max_y_m'])} rms {_f(m['loc_err_rms_m'])} m, "
+            f"range rms {_f(m['range_err_rms_m'])} m, min sep {_f(m['min_separation_m'])} m, hover {m['hover_events']} land {m['land_events']} "
+            f"({sc.duration_s / dt:.0f}x real time)",
+            file=sys.stderr,
+        )
+        results.append(r)
+    summary = summarize(results)
+    summary["scenario"] = sc.name
+    summary["controller"] = sc.controller
+    summary["wall_s"] = round(time.perf_counter() - t_wall, 3)
+    if not args.no_write:
+        out = args.out or default_run_dir(sc.name)
+        write_run_folder(out, sc.to_dict(), summary, [r.metrics for r in results], results[0].traces, results[0].spec,
+                         source="uwbf evaluate (lockstep, in-process)", figures=not args.no_figures)
+        summary["run_dir"] = str(out)
+        print(f"run folder: {out}", file=sys.stderr)
+    if args.json:
+        sys.stdout.write(json.dumps(_clean(summary)) + "\n")
+    else:
+        for k, v in summary.items():
+            if isinstance(v, dict) and "mean" in v:
+                print(f"{k:<36} mean {_f(v['mean'])}  worst {_f(v['worst'])}", file=sys.stderr)
+    return 0
+
+
+def _f(v) -> str:
+    return "n/a" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))

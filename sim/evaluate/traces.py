@@ -1,0 +1,126 @@
+"""Recorded traces of one run: the bus samples (or their in-process twins), as numpy arrays for the metrics.
+
+``TraceRecorder.add(topic, msg)`` collects messages by topic (the topic names of schemas.keys); ``traces()``
+turns them into ``Traces``. `uwbf evaluate` feeds it in-process, `uwbf sim` feeds it from the bus, so both
+share every metric and figure. Times are the samples' stamps (s, the run's time base); positions world NED.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas import FollowerStatus, TruthPose, UwbMeasurement, VehicleEvent, VehicleSetpoint, VehicleState
+
+_NAN = float("nan")
+
+
+def _f(v: float | None) -> float:
+    return _NAN if v is None else float(v)
+
+
+@dataclass
+class Traces:
+    """Arrays of one run. NaN marks 'not available' (a null field). Sorted by time within each group."""
+
+    # follower/status
+    st_t: np.ndarray
+    st_mode: list[str]
+    st_target_xy: np.ndarray  # (n, 2) estimate, world NED, m
+    st_planar_range_m: np.ndarray
+    st_range_error_m: np.ndarray
+    st_aoa_rad: np.ndarray
+    st_theta_rad: np.ndarray
+    # truth/vehicle and truth/target
+    tv_t: np.ndarray
+    tv_pos: np.ndarray  # (n, 3) NED, m
+    tv_yaw: np.ndarray
+    tt_t: np.ndarray
+    tt_pos: np.ndarray  # (n, 3) NED, m
+    # vehicle/state (the estimate the follower sees)
+    vs_t: np.ndarray
+    vs_pos: np.ndarray
+    vs_yaw: np.ndarray
+    # uwb/measurement
+    uwb_t: np.ndarray
+    uwb_range_m: np.ndarray
+    uwb_aoa_rad: np.ndarray
+    uwb_ok: np.ndarray  # bool
+    # vehicle/event: (t, kind, text)
+    events: list[tuple[float, str, str]] = field(default_factory=list)
+    setpoints: int = 0
+
+    def mode_sequence(self) -> list[str]:
+        """The follower's modes in order, consecutive repeats collapsed."""
+        seq: list[str] = []
+        for m in self.st_mode:
+            if not seq or seq[-1] != m:
+                seq.append(m)
+        return seq
+
+
+class TraceRecorder:
+    """Collects messages by topic; thread-safe enough for one writer (list appends)."""
+
+    def __init__(self) -> None:
+        self.status: list[FollowerStatus] = []
+        self.truth_vehicle: list[TruthPose] = []
+        self.truth_target: list[TruthPose] = []
+        self.state: list[VehicleState] = []
+        self.uwb: list[UwbMeasurement] = []
+        self.events: list[VehicleEvent] = []
+        self.setpoints = 0
+
+    def add(self, topic: str, msg) -> None:
+        """Records one sample of ``topic`` (e.g. "follower/status"); other topics are ignored."""
+        if topic == "follower/status":
+            self.status.append(msg)
+        elif topic == "truth/vehicle":
+            self.truth_vehicle.append(msg)
+        elif topic == "truth/target":
+            self.truth_target.append(msg)
+        elif topic == "vehicle/state":
+            self.state.append(msg)
+        elif topic == "uwb/measurement":
+            self.uwb.append(msg)
+        elif topic == "vehicle/event":
+            self.events.append(msg)
+        elif topic == "vehicle/setpoint":
+            self.setpoints += 1
+
+    def traces(self) -> Traces:
+        st = sorted(self.status, key=lambda m: m.stamp)
+        tv = sorted(self.truth_vehicle, key=lambda m: m.stamp)
+        tt = sorted(self.truth_target, key=lambda m: m.stamp)
+        vs = sorted(self.state, key=lambda m: m.stamp)
+        uw = sorted(self.uwb, key=lambda m: m.stamp)
+        return Traces(
+            st_t=np.array([m.stamp for m in st], float),
+            st_mode=[m.mode for m in st],
+            st_target_xy=np.array([(_f(m.target_x_m), _f(m.target_y_m)) for m in st], float).reshape(-1, 2),
+            st_planar_range_m=np.array([_f(m.planar_range_m) for m in st], float),
+            st_range_error_m=np.array([_f(m.range_error_m) for m in st], float),
+            st_aoa_rad=np.array([_f(m.aoa_rad) for m in st], float),
+            st_theta_rad=np.array([_f(m.theta_rad) for m in st], float),
+            tv_t=np.array([m.stamp for m in tv], float),
+            tv_pos=np.array([(m.x_m, m.y_m, m.z_m) for m in tv], float).reshape(-1, 3),
+            tv_yaw=np.array([m.yaw_rad for m in tv], float),
+            tt_t=np.array([m.stamp for m in tt], float),
+            tt_pos=np.array([(m.x_m, m.y_m, m.z_m) for m in tt], float).reshape(-1, 3),
+            vs_t=np.array([m.stamp for m in vs], float),
+            vs_pos=np.array([(m.x_m, m.y_m, m.z_m) for m in vs], float).reshape(-1, 3),
+            vs_yaw=np.array([m.yaw_rad for m in vs], float),
+            uwb_t=np.array([m.stamp for m in uw], float),
+            uwb_range_m=np.array([_f(m.range_m) for m in uw], float),
+            uwb_aoa_rad=np.array([_f(m.aoa_rad) for m in uw], float),
+            uwb_ok=np.array([m.status == "ok" for m in uw], bool),
+            events=[(e.stamp, e.kind, e.text or (e.result or "")) for e in sorted(self.events, key=lambda m: m.stamp)],
+            setpoints=self.setpoints,
+        )
+
+
+def wrap_pi(a):
+    """Angle(s) wrapped to (-pi, pi]."""
+    return -((-np.asarray(a, float) + math.pi) % (2 * math.pi) - math.pi)

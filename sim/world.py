@@ -1,0 +1,185 @@
+"""The simulated world: vehicle model + target + UWB sensor stepped together at a fixed dt. Pure.
+
+``World(scenario, seed)`` owns the three parts, each with its own random stream derived from the seed
+(numpy SeedSequence), so a run is reproducible per seed whatever the caller does with the outputs.
+``world.step()`` advances physics by ``dt_s`` (0.01 s) and returns what is due at the new time: the UWB block
+(every 0.1 s, block index counting from 1), the vehicle's published state and the truth (50 Hz), and the
+vehicle's events. Setpoints and commands go to the vehicle model; a command's result comes back as a
+VehicleEvent of kind ``command_result`` carrying the command's id. Time is the world's own (s since the
+scenario's start); nothing here reads a clock or does I/O.
+
+Frames: world NED (origin at the drone's take-off point), body FRD. The UWB antenna sits
+``antenna_height_m`` above the flight controller along body -z (it tilts with the body).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from schemas import TruthPose, UwbMeasurement, VehicleCommand, VehicleEvent, VehicleSetpoint, VehicleState
+from sim.scenarios import Scenario
+
+
+def follower_config(scenario: Scenario):
+    """The scenario's FollowerConfig: its preset (or file) with the scenario's [follower] overrides."""
+    from services.follower.config import load_preset
+
+    cfg = load_preset(scenario.config)
+    over = scenario.follower_overrides
+    return cfg.with_overrides(over) if over else cfg
+
+
+def quat_rotate(q, v: np.ndarray) -> np.ndarray:
+    """Rotates ``v`` (body FRD) by the unit quaternion ``q`` (w, x, y, z; body -> NED)."""
+    w, x, y, z = (float(c) for c in q)
+    vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+    # t = 2 q_vec x v ; v' = v + w t + q_vec x t
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return np.array(
+        [vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx)]
+    )
+
+
+def yaw_quat(yaw_rad: float) -> tuple[float, float, float, float]:
+    return (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
+
+
+@dataclass
+class WorldOutput:
+    """What is due after one step, stamped ``t`` (s)."""
+
+    t: float
+    events: list[VehicleEvent] = field(default_factory=list)
+    state: VehicleState | None = None  # 50 Hz
+    truth_vehicle: TruthPose | None = None  # 50 Hz
+    truth_target: TruthPose | None = None  # 50 Hz
+    uwb_due: bool = False  # a block was due (10 Hz) ...
+    uwb: UwbMeasurement | None = None  # ... and this is what the module reported (None: dropout)
+
+
+def _vehicle_params(table: dict[str, Any]):
+    from sim.vehicle import VehicleParams
+
+    table = dict(table or {})
+    if hasattr(VehicleParams, "from_cfg"):
+        return VehicleParams.from_cfg(table)
+    return VehicleParams(**table)
+
+
+class World:
+    """Vehicle + target + sensor of one scenario and seed, stepped at ``dt_s``."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int | None = None,
+        dt_s: float = 0.01,
+        state_period_s: float = 0.02,
+        uwb_period_s: float = 0.1,
+        antenna_height_m: float | None = None,
+        tag_height_m: float | None = None,
+        follower_cfg=None,
+    ) -> None:
+        from sim.sensors import build_uwb_sensor
+        from sim.targets import build_target
+        from sim.vehicle import VehicleModel
+
+        self.scenario = scenario
+        self.seed = scenario.seed if seed is None else int(seed)
+        self.dt_s = float(dt_s)
+        self._state_every = max(1, round(state_period_s / dt_s))
+        self._uwb_every = max(1, round(float(scenario.sensor.get("block_period_s", uwb_period_s)) / dt_s))
+        fcfg = follower_cfg
+        if fcfg is None and (antenna_height_m is None or tag_height_m is None):
+            fcfg = follower_config(scenario)
+        sensor_cfg = dict(scenario.sensor)
+        target_cfg = dict(scenario.target)
+        if antenna_height_m is None:
+            antenna_height_m = float(sensor_cfg.get("antenna_height_m", fcfg.antenna_height_m))
+        if tag_height_m is None:
+            tag_height_m = float(target_cfg.get("tag_height_m", sensor_cfg.get("tag_height_m", fcfg.tag_height_m)))
+        target_cfg.setdefault("tag_height_m", tag_height_m)
+        self.antenna_height_m = float(antenna_height_m)
+        self._antenna_body = np.array([0.0, 0.0, -self.antenna_height_m])
+        ss = np.random.SeedSequence(self.seed)
+        rv, rt, rs = (np.random.default_rng(s) for s in ss.spawn(3))
+        self.vehicle = VehicleModel(_vehicle_params(scenario.vehicle), rv)
+        self.target = build_target(target_cfg, rt)
+        self.sensor = build_uwb_sensor(sensor_cfg, rs)
+        self.n = 0  # steps taken
+        self.block = 0  # UWB block index of the last block
+        self.t = 0.0
+
+    @property
+    def duration_s(self) -> float:
+        return self.scenario.duration_s
+
+    @property
+    def done(self) -> bool:
+        return self.t >= self.scenario.duration_s - 1e-9
+
+    # --- inputs ------------------------------------------------------------------------------------------
+    def apply_setpoint(self, sp: VehicleSetpoint) -> None:
+        """A setpoint arriving now (proof of life for offboard)."""
+        self.vehicle.apply_setpoint(self.t, sp)
+
+    def command(self, cmd: VehicleCommand) -> list[VehicleEvent]:
+        """Executes a command now; returns its result event (kind command_result, with the id) and any
+        events the vehicle raised meanwhile (mode changes, status texts)."""
+        outcome = self.vehicle.command(self.t, cmd.action)
+        ev = VehicleEvent(
+            stamp=self.t,
+            kind="command_result",
+            command_id=cmd.id,
+            action=cmd.action,
+            result=outcome.result,
+            text=(outcome.reason or "")[:256],
+        )
+        return [ev, *self.vehicle.drain_events()]
+
+    # --- stepping ----------------------------------------------------------------------------------------
+    def step(self) -> WorldOutput:
+        """Advances by one dt; returns what is due at the new time."""
+        self.vehicle.step(self.t, self.dt_s)
+        self.n += 1
+        t = self.t = self.n * self.dt_s
+        out = WorldOutput(t=t, events=self.vehicle.drain_events())
+        if self.n % self._state_every == 0:
+            out.state = self.vehicle.state_estimate(t)
+            out.truth_vehicle = self.vehicle.truth(t)
+            out.truth_target = self.target_truth(t)
+        if self.n % self._uwb_every == 0:
+            self.block += 1
+            out.uwb_due = True
+            out.uwb = self.measure(t)
+        return out
+
+    def target_truth(self, t: float) -> TruthPose:
+        pos, vel, yaw = self.target.pose(t)
+        return TruthPose(
+            stamp=t,
+            x_m=float(pos[0]),
+            y_m=float(pos[1]),
+            z_m=float(pos[2]),
+            q=yaw_quat(yaw),
+            yaw_rad=float(yaw),
+            vx_m_s=float(vel[0]),
+            vy_m_s=float(vel[1]),
+            vz_m_s=float(vel[2]),
+            body="target",
+        )
+
+    def antenna_position(self) -> np.ndarray:
+        """The antenna's true position, NED (m): the drone raised by the antenna height along body -z."""
+        p = np.asarray(self.vehicle.position_ned, float)
+        return p + quat_rotate(self.vehicle.q, self._antenna_body)
+
+    def measure(self, t: float) -> UwbMeasurement | None:
+        pos, _vel, yaw = self.target.pose(t)
+        return self.sensor.measure(t, self.block, self.antenna_position(), self.vehicle.q, pos, yaw)
