@@ -4,7 +4,8 @@ World NED, origin at the drone's take-off point. Defaults reproduce the paper: t
 ahead of the drone along +x, stands still 28 s, walks at 5 km/h (1.389 m/s) 30 m straight along +x, turns
 sharply to +y (a 90 deg turn) and walks four alternating half-circles of radius 5 m, each moving it 10 m
 back along -x: a serpentine of +-5 m amplitude in y and 20 m period (about 62.8 m, 45 s), then stops.
-``mirror_y = true`` makes the first turn go to -y instead.
+``mirror_y = true`` makes the first turn go to -y instead. tag_height_m defaults to 0.0, as the
+follower's paper-sim preset assumes (the paper's simulated sensor gave the planar range directly).
 """
 
 from __future__ import annotations
@@ -15,10 +16,10 @@ from typing import Any
 import numpy as np
 
 from sim.targets.base import CfgReader, TargetBase
-from sim.targets.path import Path, SpeedProfile
+from sim.targets.path import Path, PathTarget, SpeedProfile
 
 
-class PaperTarget(TargetBase):
+class PaperTarget(PathTarget, TargetBase):
     kind = "paper"
 
     def __init__(
@@ -32,7 +33,7 @@ class PaperTarget(TargetBase):
         half_circles: int = 4,
         mirror_y: bool = False,
         accel_m_s2: float = 0.0,
-        tag_height_m: float = TargetBase.DEFAULT_TAG_HEIGHT_M,
+        tag_height_m: float = 0.0,
     ) -> None:
         super().__init__(tag_height_m, start_heading_rad=0.0)
         side = -1.0 if mirror_y else 1.0
@@ -44,15 +45,6 @@ class PaperTarget(TargetBase):
                 path.arc(radius_m, side * (math.pi if i % 2 == 0 else -math.pi))
         self.path = path
         self.profile = SpeedProfile(path.length_m, still_s, speed_m_s, accel_m_s2)
-
-    def planar(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        s, v = self.profile.s_and_speed(t)
-        xy, h = self.path.at(s)
-        return xy, np.array([v * math.cos(h), v * math.sin(h)])
-
-    def heading(self, t: float, vxy: np.ndarray) -> float:
-        s, _ = self.profile.s_and_speed(t)
-        return self.path.at(s)[1]  # the path's tangent, also while still (at the start and the end)
 
     @classmethod
     def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "PaperTarget":
@@ -67,7 +59,7 @@ class PaperTarget(TargetBase):
             half_circles=r.int("half_circles", 4),
             mirror_y=r.bool("mirror_y", False),
             accel_m_s2=r.float("accel_m_s2", 0.0, min_value=0.0),
-            tag_height_m=r.float("tag_height_m", TargetBase.DEFAULT_TAG_HEIGHT_M, min_value=0.0),
+            tag_height_m=r.float("tag_height_m", 0.0, min_value=0.0),
         )
         r.check_unknown()
         return obj

@@ -124,3 +124,19 @@ class SpeedProfile:
             return self.ramp_len + self.v * tau2, self.v
         tau3 = tau2 - self.t_cruise
         return self.ramp_len + self.v * self.t_cruise + self.v * tau3 - 0.5 * self.a * tau3 * tau3, self.v - self.a * tau3
+
+
+class PathTarget:
+    """Mixin for TargetBase kinds that walk a ``Path`` with a ``SpeedProfile`` (set ``self.path``, ``self.profile``)."""
+
+    path: Path
+    profile: SpeedProfile
+
+    def planar(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        s, v = self.profile.s_and_speed(t)
+        xy, h = self.path.at(s)
+        return xy, np.array([v * math.cos(h), v * math.sin(h)])
+
+    def heading(self, t: float, vxy: np.ndarray) -> float:
+        s, _ = self.profile.s_and_speed(t)
+        return self.path.at(s)[1]  # the path's tangent, also while still (at the start and the end)

@@ -1,0 +1,86 @@
+"""`flight`: the ground robot's real path in flight 2024-05-27T16-30-37 (shared/datasets/paper-flights).
+
+The mocap target track (lab frame, already z-down, x/y as PX4's local frame) is re-expressed relative to
+the drone's start (drone_xy_pos row 15, the first logged row, is the origin, as in the paper's script). The
+logger's repeated stale rows (exact copies of the previous row, runs up to 0.7 s) are dropped and the rest
+interpolated smoothly. Time: t = 0 is row 15 plus ``time_offset_s`` (the target waits that long at its
+first pose); after the last row it stands still. z = -tag_height_m (0.45 m, the paper's measured value).
+
+cfg: flight_dir (default: $UWBF_SHARED/datasets/paper-flights/2024-05-27T16-30-37, else ../shared next to
+the repository), first_row (15), last_row (none: the end), time_offset_s (0), tag_height_m (0.45).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.targets.base import CfgReader
+from sim.targets.sampled import SampledTarget
+
+FLIGHT = "2024-05-27T16-30-37"
+ROW_DT_S = 0.1  # the logger's period
+
+
+def shared_dir() -> Path:
+    """The shared folder: $UWBF_SHARED, else ../shared next to the repository."""
+    env = os.environ.get("UWBF_SHARED")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2].parent / "shared"
+
+
+def default_flight_dir() -> Path:
+    return shared_dir() / "datasets" / "paper-flights" / FLIGHT
+
+
+def drop_stale_rows(t: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Keeps the first of each run of identical rows (the repeats are the logger's stale copies)."""
+    keep = np.ones(len(rows), dtype=bool)
+    keep[1:] = np.any(rows[1:] != rows[:-1], axis=1)
+    return t[keep], rows[keep]
+
+
+def load_flight_path(flight_dir: Path, first_row: int = 15, last_row: int | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """(times s from first_row, target xy relative to the drone's first pose (N, 2) m, rows dropped)."""
+    tgt = np.genfromtxt(flight_dir / "target_xy_pos.csv", delimiter=",")
+    drone = np.genfromtxt(flight_dir / "drone_xy_pos.csv", delimiter=",")
+    if tgt.ndim != 2 or tgt.shape[1] < 2 or drone.ndim != 2:
+        raise ValueError(f"target.flight_dir: unexpected file shapes in {flight_dir}")
+    tv_path = flight_dir / "time_vec.csv"
+    tv = np.genfromtxt(tv_path, delimiter=",") if tv_path.exists() else np.arange(len(tgt)) * ROW_DT_S
+    sl = slice(first_row, last_row)
+    rows, times = tgt[sl, :3], tv[sl] - tv[first_row]
+    ok = np.all(np.isfinite(rows), axis=1)
+    rows, times = rows[ok], times[ok]
+    n0 = len(rows)
+    times, rows = drop_stale_rows(times, rows)
+    xy = rows[:, :2] - drone[first_row, :2]
+    return times, xy, n0 - len(rows)
+
+
+class FlightTarget(SampledTarget):
+    kind = "flight"
+
+    @classmethod
+    def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "FlightTarget":
+        r = CfgReader(cls.kind, cfg)
+        flight_dir = Path(r.str("flight_dir", None) or default_flight_dir())
+        first_row = r.int("first_row", 15)
+        last_row = r.cfg.get("last_row")
+        r.used.add("last_row")
+        if last_row is not None and (isinstance(last_row, bool) or not isinstance(last_row, int) or last_row <= first_row + 1):
+            raise ValueError(f"target.last_row: expected an integer above first_row + 1, got {last_row!r}")
+        offset = r.float("time_offset_s", 0.0, min_value=0.0)
+        tag_h = r.float("tag_height_m", 0.45, min_value=0.0)
+        r.check_unknown()
+        if not (flight_dir / "target_xy_pos.csv").exists():
+            raise ValueError(f"target.flight_dir: no target_xy_pos.csv in {flight_dir} (set UWBF_SHARED or flight_dir)")
+        times, xy, dropped = load_flight_path(flight_dir, first_row, last_row)
+        obj = cls(times + offset, xy, tag_h)
+        obj.flight_dir = flight_dir
+        obj.rows_dropped = dropped
+        return obj
