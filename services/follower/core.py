@@ -1,0 +1,544 @@
+"""FollowerCore: the follower's mission state machine around a control law. Pure: inputs and ``now`` in, outputs out.
+
+Modes: idle -> (start) arming (stream >= 1 s, offboard, arm) -> takeoff -> follow <-> hover -> landing -> done;
+hold (operator) and pilot (the pilot switched out of OFFBOARD) from the flying modes. World frame local NED,
+heights above the origin (= -z). Time ``now`` in s on the deployment's time base. No I/O, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from schemas.follower import FollowerControl, FollowerStatus
+from schemas.uwb import UwbMeasurement
+from schemas.vehicle import VehicleCommand, VehicleEvent, VehicleSetpoint, VehicleState
+from services.follower.config import FollowerConfig
+from services.follower.controllers import ControlCommand, make_controller
+from services.follower.inputs import mounted, uwb_problem, vehicle_problem
+from services.follower.safety import (
+    clamp_speed,
+    clamp_to_circle,
+    geofence_violation,
+    limit_yaw_step,
+    push_out_of_bubble,
+    remove_approach,
+)
+
+MODES = ("idle", "arming", "takeoff", "follow", "hover", "landing", "done", "pilot", "hold")
+# modes in which the follower is (or is becoming) the one flying the vehicle through offboard
+_COMMANDING = ("arming", "takeoff", "follow", "hover", "hold")
+_FAILURES = ("temporarily_rejected", "denied", "unsupported", "failed", "timeout", "cancelled")
+_YAW_DT_CAP_S = 0.2  # the yaw-rate limit never allows more than this much time's worth of turn per emission
+# FollowerStatus fields a controller may fill
+_CTRL_FIELDS = (
+    "planar_range_m", "range_error_m", "aoa_rad", "theta_rad", "target_x_m", "target_y_m", "target_cov_m2",
+    "target_vx_m_s", "target_vy_m_s", "speed_cmd_m_s", "integral_m_s",
+)
+
+
+@dataclass
+class FollowerOutput:
+    """What one input or tick produced: a setpoint to publish, commands to send, the status (ticks only).
+
+    ``notes``: (kind, text) for the service's log; kind "transition" or "rejected".
+    """
+
+    setpoint: VehicleSetpoint | None = None
+    commands: list[VehicleCommand] = field(default_factory=list)
+    status: FollowerStatus | None = None
+    notes: list[tuple[str, str]] = field(default_factory=list)
+
+
+@dataclass
+class _Pending:
+    id: int
+    action: str
+    sent_at: float
+
+
+def _float_ok(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e9
+
+
+class FollowerCore:
+    """The follower's mission and safety around a control law (``controller``: "paper" or "uwbf").
+
+    ``auto_start``: behave as if an operator sent ``start`` at construction (simulation only).
+    ``command_id_base``: the first VehicleCommand.id (a service passes a per-run base so ids stay unique).
+    """
+
+    def __init__(self, config: FollowerConfig, controller: str = "paper", auto_start: bool = False, command_id_base: int = 1) -> None:
+        self.config = config
+        self.controller = make_controller(controller, config)
+        self.controller_name = controller
+        self.auto_start = auto_start
+        self.mode = "idle"
+        self.reason = "waiting for vehicle state and UWB"
+        self.rejected_inputs = 0
+        self.repeated_uwb = 0
+        self.error_blocks = 0
+        self.vehicle: VehicleState | None = None
+        self._start_pending = auto_start
+        self._uwb_block: int | None = None
+        self._uwb_stamp: float | None = None
+        self._meas_stamp: float | None = None  # stamp of the latest valid measurement
+        self._next_id = command_id_base
+        self._pending: _Pending | None = None
+        self._retry_at: float | None = None
+        self._retry_action: str | None = None
+        self._attempts: dict[str, int] = {}
+        self._phase = ""  # arming: stream | offboard | arm
+        self._stream_start = 0.0
+        self._takeoff_start = 0.0
+        self._streaming = False
+        self._offboard_seen = False
+        self._armed_seen = False
+        self._battery_landed = False
+        self._hover_cause = ""  # uwb | vehicle | geofence
+        self._land_at: float | None = None
+        self._home_xy: tuple[float, float] | None = None
+        self._target: dict[str, float | None] = {}
+        self._yaw_emitted: float | None = None
+        self._last_emit_t: float | None = None
+        self._last_sp: VehicleSetpoint | None = None
+        self._ctrl_status: dict[str, Any] = {}
+        self._out = FollowerOutput()
+
+    # --- inputs ---------------------------------------------------------------------------------------------
+    def on_uwb(self, msg: UwbMeasurement, now: float) -> FollowerOutput:
+        """A UWB sample. A control step runs on each NEW valid one (new block, newer stamp) while following."""
+        self._out = FollowerOutput()
+        problem = uwb_problem(msg, self.config, now)
+        if problem is not None:
+            return self._reject("uwb", problem)
+        if self._uwb_block is not None and msg.block == self._uwb_block:
+            self.repeated_uwb += 1  # a repeated block is stale, whatever its stamp says
+            return self._out
+        if self._uwb_stamp is not None and msg.stamp <= self._uwb_stamp:
+            self.repeated_uwb += 1
+            return self._out
+        self._uwb_block, self._uwb_stamp = msg.block, msg.stamp
+        m = mounted(msg, self.config)
+        if m is None:
+            self.error_blocks += 1
+            return self._out
+        self._meas_stamp = m.stamp
+        if now - m.stamp > self.config.hover_after_s:
+            return self._out  # already stale on arrival
+        self._check_resume(now)
+        self._maybe_start(now)
+        if self.mode == "follow" and self._vehicle_fresh(now):
+            cmd = self.controller.on_measurement(m, self.vehicle, now)
+            if cmd is not None:
+                self._apply(cmd, now)
+        return self._out
+
+    def on_vehicle_state(self, msg: VehicleState, now: float) -> FollowerOutput:
+        """The flight controller's state: take-off progress, pilot takeover, battery, geofence, landing."""
+        self._out = FollowerOutput()
+        problem = vehicle_problem(msg, now, self.config.max_future_s)
+        if problem is not None:
+            return self._reject("vehicle", problem)
+        if self.vehicle is not None and msg.stamp < self.vehicle.stamp:
+            return self._out  # out of order
+        self.vehicle = msg
+        c = self.config
+        if self.mode in _COMMANDING and self._streaming:
+            if msg.flight_mode == "OFFBOARD":
+                self._offboard_seen = True
+            elif self._offboard_seen:
+                self._to_pilot(f"flight mode changed to {msg.flight_mode} without the follower asking", now)
+                return self._out
+            if msg.armed:
+                self._armed_seen = True
+            elif self._armed_seen:
+                if msg.landed_state == "in_air":
+                    self._to_pilot("vehicle disarmed in the air without the follower asking", now)
+                else:
+                    self._stop_streaming()
+                    self._goto("done", "vehicle disarmed on the ground without the follower asking")
+                return self._out
+        if self.mode == "landing" and not msg.armed and msg.landed_state != "in_air":
+            self._stop_streaming()
+            self._pending = None
+            self._retry_at = None
+            self._goto("done", "landed and disarmed")
+            return self._out
+        if (
+            self.mode in _COMMANDING and self._streaming and msg.armed and not self._battery_landed
+            and msg.battery_remaining_frac is not None and msg.battery_remaining_frac < c.low_battery_frac
+        ):
+            self._battery_landed = True
+            self._land(now, f"low battery: {msg.battery_remaining_frac:.0%} < {c.low_battery_frac:.0%}")
+            return self._out
+        if self.mode == "takeoff" and msg.armed and abs(-msg.z_m - c.flight_height_m) <= c.takeoff_tolerance_m:
+            self.controller.reset()
+            self._goto("follow", f"take-off height {-msg.z_m:.2f} m reached")
+        if self.mode in ("takeoff", "follow", "hover", "hold") and self._streaming and self._home_xy is not None:
+            if not (self.mode == "hover" and self._hover_cause == "geofence"):
+                floor = None if self.mode == "takeoff" else c.geofence_floor_m
+                why = geofence_violation(msg.x_m, msg.y_m, msg.z_m, self._home_xy, c.geofence_radius_m, floor, c.geofence_ceiling_m)
+                if why is not None:
+                    self._hover("geofence", why + f"; landing in {c.geofence_hover_s:g} s", now)
+                    self._land_at = now + c.geofence_hover_s
+                    return self._out
+        self._check_resume(now)
+        self._maybe_start(now)
+        return self._out
+
+    def on_vehicle_event(self, msg: VehicleEvent, now: float) -> FollowerOutput:
+        """The final result of one of the follower's commands (other events are ignored here)."""
+        self._out = FollowerOutput()
+        p = self._pending
+        if msg.kind != "command_result" or p is None or msg.command_id != p.id:
+            return self._out
+        if msg.result == "in_progress":
+            p.sent_at = now  # still working: wait another timeout
+            return self._out
+        self._pending = None
+        if msg.result == "accepted":
+            self._on_accepted(p.action, now)
+        else:
+            self._on_failed(p.action, f"{msg.result}" + (f": {msg.text}" if msg.text else ""), now)
+        return self._out
+
+    def on_control(self, msg: FollowerControl, now: float) -> FollowerOutput:
+        """An operator's request: start, hold or land (each works in every mode)."""
+        self._out = FollowerOutput()
+        if msg.action == "start":
+            self._start(now, msg.source)
+        elif msg.action == "hold":
+            self._hold(now, msg.source)
+        elif msg.action == "land":
+            self._land(now, f"land requested by {msg.source}")
+        return self._out
+
+    def tick(self, now: float) -> FollowerOutput:
+        """The 10 Hz tick: timeouts and retries, freshness, the setpoint stream and the status."""
+        self._out = FollowerOutput()
+        c = self.config
+        p = self._pending
+        if p is not None and now - p.sent_at > c.command_timeout_s:
+            self._pending = None
+            self._on_failed(p.action, f"timeout: no result within {c.command_timeout_s:g} s", now)
+        if self._retry_at is not None and now >= self._retry_at and self._retry_action is not None:
+            action, self._retry_at, self._retry_action = self._retry_action, None, None
+            self._send(action, now)
+        if self.mode == "arming" and self._phase == "stream" and now - self._stream_start >= c.stream_before_offboard_s:
+            self._phase = "offboard"
+            self._send("offboard", now)
+        if self.mode == "takeoff" and now - self._takeoff_start > c.takeoff_timeout_s:
+            self._land(now, f"take-off height not reached within {c.takeoff_timeout_s:g} s")
+        if self._land_at is not None and now >= self._land_at:
+            self._land_at = None
+            self._land(now, "left the geofence")
+        age = self.measurement_age_s(now)
+        if self.mode == "follow":
+            if not self._vehicle_fresh(now):
+                self._hover("vehicle", f"vehicle state stale ({self._vehicle_why(now)})", now)
+            elif age is None or age > c.hover_after_s:
+                self._hover("uwb", "UWB stale: " + ("no measurement" if age is None else f"latest valid sample {age:.2f} s old"), now)
+            else:
+                cmd = self.controller.on_tick(self.vehicle, now)
+                if cmd is not None:
+                    self._apply(cmd, now)
+        elif self.mode == "hover" and self._hover_cause in ("uwb", "vehicle") and (age is None or age > c.land_after_s):
+            self._land(now, "UWB stale: " + ("no measurement" if age is None else f"latest valid sample {age:.2f} s old"))
+        self._check_resume(now)
+        self._maybe_start(now)
+        if self._streaming and self._out.setpoint is None:
+            self._emit(now)
+        self._out.status = self._status(now)
+        return self._out
+
+    # --- queries --------------------------------------------------------------------------------------------
+    def measurement_age_s(self, now: float) -> float | None:
+        """now - stamp of the latest valid UWB measurement, s; None before the first one."""
+        return None if self._meas_stamp is None else now - self._meas_stamp
+
+    @property
+    def streaming(self) -> bool:
+        """True while the follower streams offboard setpoints."""
+        return self._streaming
+
+    def _vehicle_why(self, now: float) -> str:
+        v = self.vehicle
+        if v is None:
+            return "no vehicle state"
+        if not v.link_ok:
+            return "gateway reports the link to the flight controller lost"
+        if not v.position_valid:
+            return "no valid position estimate"
+        age = now - v.stamp
+        if age > self.config.vehicle_stale_s:
+            return f"vehicle state {age:.2f} s old"
+        return ""
+
+    def _vehicle_fresh(self, now: float) -> bool:
+        return self._vehicle_why(now) == ""
+
+    def _uwb_fresh(self, now: float) -> bool:
+        age = self.measurement_age_s(now)
+        return age is not None and age <= self.config.hover_after_s
+
+    # --- transitions ----------------------------------------------------------------------------------------
+    def _goto(self, mode: str, reason: str) -> None:
+        if mode != self.mode or reason != self.reason:
+            head = mode if mode == self.mode else f"{self.mode} -> {mode}"
+            self._out.notes.append(("transition", f"{head}: {reason}"))
+        self.mode = mode
+        self.reason = reason
+
+    def _reject(self, what: str, problem: str) -> FollowerOutput:
+        self.rejected_inputs += 1
+        self._out.notes.append(("rejected", f"rejected {what} sample: {problem}"))
+        return self._out
+
+    def _stop_streaming(self) -> None:
+        self._streaming = False
+        self._land_at = None
+
+    def _start(self, now: float, source: str) -> None:
+        if self.mode in ("arming", "takeoff", "follow", "hover") and self._streaming:
+            self._out.notes.append(("transition", f"start from {source} ignored: already {self.mode}"))
+            return
+        if self.mode == "hold" and self._streaming:
+            self.controller.reset()
+            if self._uwb_fresh(now) and self._vehicle_fresh(now):
+                self._goto("follow", f"start from {source}: following again")
+            else:
+                self._hover("uwb", f"start from {source}: waiting for fresh UWB", now)
+            return
+        self._start_pending = True
+        self._goto(self.mode, f"start from {source}: waiting until ready")
+        self._maybe_start(now)
+
+    def _ready_why(self, now: float) -> str:
+        why = self._vehicle_why(now)
+        if why:
+            return why
+        if not self._uwb_fresh(now):
+            return "no fresh UWB measurement"
+        b = self.vehicle.battery_remaining_frac
+        if b is not None and b < self.config.low_battery_frac:
+            return f"battery low ({b:.0%})"
+        return ""
+
+    def _maybe_start(self, now: float) -> None:
+        if not self._start_pending:
+            return
+        why = self._ready_why(now)
+        if why:
+            self._goto(self.mode, f"start pending: {why}")
+            return
+        v = self.vehicle
+        self._start_pending = False
+        self.controller.reset()
+        self._pending = None
+        self._retry_at = None
+        self._attempts = {}
+        self._battery_landed = False
+        self._offboard_seen = False
+        self._armed_seen = False
+        self._land_at = None
+        if self._home_xy is None or not v.armed:
+            self._home_xy = (v.x_m, v.y_m)
+        self._phase = "stream"
+        self._stream_start = now
+        self._streaming = True
+        z_hold = -self.config.flight_height_m
+        self._set_target(vx=0.0, vy=0.0, z=z_hold, yaw=v.yaw_rad)
+        self._yaw_emitted = v.yaw_rad
+        self._goto("arming", f"ready: streaming setpoints {self.config.stream_before_offboard_s:g} s before offboard")
+        self._emit(now)
+
+    def _hover(self, cause: str, reason: str, now: float) -> None:
+        self.controller.reset()
+        self._hover_cause = cause
+        yaw = self.vehicle.yaw_rad if self.vehicle is not None else (self._yaw_emitted or 0.0)
+        self._set_target(vx=0.0, vy=0.0, z=-self.config.flight_height_m, yaw=yaw)
+        self._goto("hover", reason)
+        self._emit(now)
+
+    def _check_resume(self, now: float) -> None:
+        if self.mode == "hover" and self._hover_cause in ("uwb", "vehicle") and self._streaming:
+            if self._uwb_fresh(now) and self._vehicle_fresh(now):
+                self.controller.reset()
+                self._goto("follow", "UWB and vehicle state fresh again")
+
+    def _to_pilot(self, reason: str, now: float) -> None:
+        self.controller.reset()
+        self._stop_streaming()
+        self._pending = None
+        self._retry_at = None
+        self._start_pending = False
+        self._goto("pilot", reason + "; not commanding until an operator sends start")
+
+    def _hold(self, now: float, source: str) -> None:
+        self._start_pending = False
+        if self.mode == "arming" and not (self.vehicle is not None and self.vehicle.armed):
+            self._pending = None
+            self._retry_at = None
+            self._stop_streaming()
+            self._goto("hold", f"hold from {source}: start-up stopped on the ground")
+            return
+        if self.mode in _COMMANDING and self._streaming:
+            self.controller.reset()
+            self._pending = None
+            self._retry_at = None
+            v = self.vehicle
+            z = -self.config.flight_height_m
+            if self.mode in ("arming", "takeoff") and v is not None:
+                z = v.z_m  # stop the climb where it is
+            self._set_target(vx=0.0, vy=0.0, z=z, yaw=v.yaw_rad if v is not None else (self._yaw_emitted or 0.0))
+            self._goto("hold", f"hold from {source}: hovering")
+            self._emit(now)
+            return
+        v = self.vehicle
+        if self.mode == "landing" and v is not None and (v.armed or v.landed_state == "in_air"):
+            self._stop_streaming()
+            self._send("hold", now)
+            self._goto("hold", f"hold from {source}: landing stopped, flight controller asked to hold")
+            return
+        self._goto("hold", f"hold from {source} in mode {self.mode}: nothing to command")
+
+    def _land(self, now: float, reason: str) -> None:
+        self._start_pending = False
+        self._retry_at = None
+        self._land_at = None
+        self._attempts.pop("land", None)
+        self.controller.reset()
+        v = self.vehicle
+        if v is None or (not v.armed and v.landed_state != "in_air"):
+            self._pending = None
+            self._stop_streaming()
+            self._goto("done", reason + "; on the ground, nothing to land")
+            return
+        if self._streaming:  # keep a hover stream until the flight controller accepts the landing
+            self._set_target(vx=0.0, vy=0.0, z=self._target.get("z") or -self.config.flight_height_m, yaw=v.yaw_rad)
+            self._emit(now)
+        self._goto("landing", reason)
+        self._send("land", now)
+
+    def _send(self, action: str, now: float) -> None:
+        cid = self._next_id
+        self._next_id += 1
+        self._pending = _Pending(cid, action, now)
+        self._out.commands.append(VehicleCommand(stamp=now, id=cid, action=action, source="follower"))
+
+    def _on_accepted(self, action: str, now: float) -> None:
+        self._attempts.pop(action, None)
+        if action == "offboard" and self.mode == "arming":
+            self._phase = "arm"
+            self._send("arm", now)
+        elif action == "arm" and self.mode == "arming":
+            self._phase = ""
+            self._takeoff_start = now
+            self._goto("takeoff", f"armed in offboard: taking off to {self.config.flight_height_m:g} m")
+        elif action == "land" and self.mode == "landing":
+            self._stop_streaming()  # the flight controller lands by itself now (AUTO.LAND)
+
+    def _on_failed(self, action: str, why: str, now: float) -> None:
+        c = self.config
+        relevant = (action in ("offboard", "arm") and self.mode == "arming") or (action == "land" and self.mode == "landing")
+        if not relevant:
+            return
+        n = self._attempts.get(action, 0) + 1
+        self._attempts[action] = n
+        if n <= c.command_retries:
+            self._retry_at = now + c.command_retry_wait_s
+            self._retry_action = action
+            self._goto(self.mode, f"{action} {why}; retry {n}/{c.command_retries} in {c.command_retry_wait_s:g} s")
+            return
+        if action == "land":
+            self._goto("landing", f"land {why}; gave up after {n} attempts, hovering (land by radio)")
+            return
+        self._land(now, f"{action} {why}; gave up after {n} attempts")
+
+    # --- setpoints ------------------------------------------------------------------------------------------
+    def _set_target(self, vx: float | None, vy: float | None, z: float | None, yaw: float | None, x: float | None = None, y: float | None = None) -> None:
+        self._target = {"vx": vx, "vy": vy, "x": x, "y": y, "z": z, "yaw": yaw}
+
+    def _apply(self, cmd: ControlCommand, now: float) -> None:
+        """A control law's command through the safety limits into the target setpoint."""
+        c = self.config
+        v = self.vehicle
+        st = {k: cmd.status.get(k) for k in _CTRL_FIELDS if k in cmd.status}
+        self._ctrl_status = st
+        vx, vy = cmd.vx_m_s, cmd.vy_m_s
+        x, y = cmd.x_m, cmd.y_m
+        if vx is None or vy is None or not (_float_ok(vx) and _float_ok(vy)):
+            vx = vy = None
+        if x is None or y is None or not (_float_ok(x) and _float_ok(y)):
+            x = y = None
+        if vx is None and x is None:
+            vx, vy = 0.0, 0.0
+        tx, ty = st.get("target_x_m"), st.get("target_y_m")
+        bearing = None
+        if _float_ok(tx) and _float_ok(ty) and (tx != v.x_m or ty != v.y_m):
+            bearing = math.atan2(ty - v.y_m, tx - v.x_m)
+        elif _float_ok(st.get("theta_rad")):
+            bearing = st["theta_rad"]
+        rho = st.get("planar_range_m")
+        if vx is not None:
+            if bearing is not None and _float_ok(rho) and rho < c.min_distance_m:
+                vx, vy = remove_approach(vx, vy, bearing)
+            vx, vy = clamp_speed(vx, vy, c.max_speed_m_s)
+        if x is not None:
+            if _float_ok(tx) and _float_ok(ty):
+                x, y = push_out_of_bubble(x, y, tx, ty, c.min_distance_m)
+            if self._home_xy is not None:
+                x, y = clamp_to_circle(x, y, self._home_xy[0], self._home_xy[1], c.geofence_radius_m)
+        z = cmd.z_m if _float_ok(cmd.z_m) else -c.flight_height_m
+        z = min(max(z, -c.geofence_ceiling_m), -c.geofence_floor_m)
+        yaw = cmd.yaw_rad if _float_ok(cmd.yaw_rad) else v.yaw_rad
+        self._set_target(vx=vx, vy=vy, z=z, yaw=yaw, x=x, y=y)
+        self._emit(now)
+
+    def _emit(self, now: float) -> None:
+        t = self._target
+        yaw = t.get("yaw")
+        if yaw is not None:
+            if self._yaw_emitted is None or self._last_emit_t is None:
+                self._yaw_emitted = yaw
+            else:
+                dt = min(max(now - self._last_emit_t, 0.0), _YAW_DT_CAP_S)
+                self._yaw_emitted = limit_yaw_step(self._yaw_emitted, yaw, self.config.max_yaw_rate_rad_s * dt)
+            yaw = self._yaw_emitted
+        self._last_emit_t = now
+        sp = VehicleSetpoint(
+            stamp=now, x_m=t.get("x"), y_m=t.get("y"), z_m=t.get("z"),
+            vx_m_s=t.get("vx"), vy_m_s=t.get("vy"), yaw_rad=yaw, source="follower",
+        )
+        self._last_sp = sp
+        self._out.setpoint = sp
+
+    # --- status ---------------------------------------------------------------------------------------------
+    def _status(self, now: float) -> FollowerStatus:
+        st: dict[str, Any] = {}
+        for k, val in self._ctrl_status.items():
+            if k == "target_cov_m2":
+                if isinstance(val, (tuple, list)) and len(val) == 3 and all(_float_ok(e) for e in val):
+                    st[k] = tuple(float(e) for e in val)
+            elif _float_ok(val):
+                st[k] = float(val)
+        sp = self._last_sp if self._streaming else None
+        age = self.measurement_age_s(now)
+        vage = None if self.vehicle is None else now - self.vehicle.stamp
+        return FollowerStatus(
+            stamp=now,
+            mode=self.mode,
+            controller=self.controller_name,
+            config=self.config.name,
+            vx_cmd_m_s=None if sp is None else sp.vx_m_s,
+            vy_cmd_m_s=None if sp is None else sp.vy_m_s,
+            yaw_cmd_rad=None if sp is None else sp.yaw_rad,
+            z_cmd_m=None if sp is None else sp.z_m,
+            measurement_age_s=age if _float_ok(age) else None,
+            vehicle_age_s=vage if _float_ok(vage) else None,
+            reason=self.reason[:256],
+            rejected_inputs=self.rejected_inputs,
+            **st,
+        )

@@ -1,0 +1,60 @@
+"""Checks of incoming samples (absurd / non-finite values are rejected, never fatal) and the UWB mounting."""
+
+from __future__ import annotations
+
+import math
+
+from schemas.uwb import UwbMeasurement
+from schemas.vehicle import VehicleState
+from services.follower.config import FollowerConfig
+from services.follower.controllers.base import MountedMeasurement
+from services.follower.controllers.paper import wrap_pi
+
+
+def _finite(*values: float | None) -> bool:
+    return all(v is None or (isinstance(v, (int, float)) and math.isfinite(v)) for v in values)
+
+
+def mount_aoa_rad(aoa_antenna_rad: float, aoa_sign: int, antenna_yaw_offset_rad: float) -> float:
+    """AoA in the antenna frame -> bearing in the body frame FRD, rad, + clockwise, wrapped to (-pi, pi]."""
+    return wrap_pi(aoa_sign * aoa_antenna_rad + antenna_yaw_offset_rad)
+
+
+def uwb_problem(msg: UwbMeasurement, config: FollowerConfig, now: float) -> str | None:
+    """Why a UWB sample is rejected (absurd, non-finite, wrong tag, from the future), or None if acceptable."""
+    if not _finite(msg.stamp, msg.range_m, msg.aoa_rad):
+        return "non-finite value"
+    if config.tag is not None and msg.tag != config.tag:
+        return f"tag {msg.tag!r} is not the followed tag {config.tag!r}"
+    if msg.range_m is not None and not 0.0 <= msg.range_m <= config.max_range_m:
+        return f"range {msg.range_m!r} m outside [0, {config.max_range_m:g}] m"
+    if msg.aoa_rad is not None and abs(msg.aoa_rad) > math.pi:
+        return f"|aoa| {abs(msg.aoa_rad):.3f} rad > pi"
+    if msg.stamp > now + config.max_future_s:
+        return f"stamp {msg.stamp:.3f} s is {msg.stamp - now:.3f} s in the future"
+    return None
+
+
+def mounted(msg: UwbMeasurement, config: FollowerConfig) -> MountedMeasurement | None:
+    """The measurement the law sees, or None for a block without a range (error status, no range)."""
+    if msg.status != "ok" or msg.range_m is None:
+        return None
+    aoa = msg.aoa_rad
+    if aoa is not None and msg.fom is not None and msg.fom == 0:
+        aoa = None  # figure of merit 0: the firmware says the angle is invalid
+    if aoa is not None:
+        aoa = mount_aoa_rad(aoa, config.aoa_sign, config.antenna_yaw_offset_rad)
+    return MountedMeasurement(stamp=msg.stamp, block=msg.block, range_m=msg.range_m, aoa_rad=aoa, tag=msg.tag)
+
+
+def vehicle_problem(msg: VehicleState, now: float, max_future_s: float) -> str | None:
+    """Why a vehicle state is rejected, or None."""
+    if not _finite(msg.stamp, msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s, msg.yaw_rad, msg.battery_remaining_frac):
+        return "non-finite value"
+    if abs(msg.yaw_rad) > math.pi + 1e-6:
+        return f"|yaw| {abs(msg.yaw_rad):.3f} rad > pi"
+    if max(abs(msg.x_m), abs(msg.y_m), abs(msg.z_m)) > 1e5:
+        return "position beyond 100 km of the origin"
+    if msg.stamp > now + max_future_s:
+        return f"stamp {msg.stamp:.3f} s is {msg.stamp - now:.3f} s in the future"
+    return None
