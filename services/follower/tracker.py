@@ -1,0 +1,464 @@
+"""Target tracker: an EKF on the target's world position and velocity (NED x, y) from UWB range and AoA.
+
+Pure: no I/O, no clock; every time is an argument (s). World = local NED, body = FRD, AoA + clockwise.
+
+Motion model: nearly constant velocity (white acceleration, ``accel_psd_m2_s3``), optionally with the
+velocity decaying to zero with time constant ``velocity_tau_s`` (so that a long dropout does not extrapolate
+a walking person for tens of metres).
+
+Measurements, per UWB sample k (one ranging block):
+
+* slant range  r_k = |P_k - A_k| + white noise, P_k = (x, y, z_tag) the tag, A_k the antenna (world);
+* AoA          a_k = 1/N sum_{j=k-N+1..k} ( asin(u_y,j / |u_j|) + w_j ),  u_j = R_j^T (P_j - A_j)
+
+  The second line is the firmware's PAVRG-N moving average (qorvo-uart.md) of the two-antenna array's
+  reading: the array measures the angle to its baseline (body y), asin(cos(el) sin(az)), which both
+  undoes the elevation compression with the known heights and uses roll / pitch when given.
+
+Choice for the moving average: an exact augmented state. The filter keeps the target positions of the
+last N-1 samples and the N per-frame angle noises w_j (white, sigma = sqrt(N) * the averaged output's
+sigma) in its state, so the average's lag (about half the window, 0.45 s at 10 Hz) and its correlated
+noise (autocorrelation 0.9 at lag 1) are both represented exactly; no noise inflation, no ad-hoc delay.
+With ``average_n = 1`` this is an ordinary polar EKF (device set to PAVRG 1).
+
+Robustness: the joint innovation is gated on its Mahalanobis distance (chi-square); if it fails, range
+alone is tried; an angle outside the working cone (|aoa| > ``aoa_cone_rad``) or None is a range-only
+update; after ``reinit_after`` consecutive rejections the filter restarts from the measurement.
+A Calibration (services.uwb_driver.calibration; anything with ``correct(range_m, aoa_rad)``) is
+applied to each sample before it is used.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+
+CHI2_1DOF_999 = 10.83
+CHI2_2DOF_999 = 13.82
+
+
+class CalibrationLike(Protocol):
+    def correct(self, range_m: float, aoa_rad: float | None) -> tuple[float, float | None]: ...
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Tracker settings; units in the names. Heights are above the ground at the take-off point."""
+
+    accel_psd_m2_s3: float = 0.5  # white-acceleration spectral density q (walking person / ground robot)
+    velocity_tau_s: float | None = None  # None: constant velocity; else velocity decays with this time constant
+    range_sigma_m: float = 0.03  # white range noise
+    aoa_sigma_rad: float = math.radians(2.0)  # std of the device's AVERAGED angle output (per-frame: * sqrt(N))
+    average_n: int = 10  # firmware PAVRG (1: raw angles)
+    aoa_cone_rad: float = math.radians(60.0)  # |AoA| above this: angle treated as missing
+    tag_height_m: float = 0.45  # tag above ground
+    antenna_height_m: float = 0.24  # antenna above the vehicle's reference point, along body -z (up)
+    ground_z_m: float = 0.0  # NED z of the ground under the take-off point (0: take-off on the ground)
+    gate_chi2_joint: float = CHI2_2DOF_999
+    gate_chi2_range: float = CHI2_1DOF_999
+    reinit_after: int = 10  # consecutive rejected samples before a restart
+    init_pos_sigma_m: float = 0.5
+    init_vel_sigma_m_s: float = 1.0
+    max_speed_m_s: float = 5.0  # velocity estimate clamped to this (m/s), guards a diverging filter
+
+    def validate(self) -> None:
+        checks = {
+            "accel_psd_m2_s3": self.accel_psd_m2_s3 > 0,
+            "range_sigma_m": self.range_sigma_m > 0,
+            "aoa_sigma_rad": self.aoa_sigma_rad > 0,
+            "average_n": self.average_n >= 1,
+            "aoa_cone_rad": 0 < self.aoa_cone_rad <= math.pi / 2,
+            "velocity_tau_s": self.velocity_tau_s is None or self.velocity_tau_s > 0,
+            "reinit_after": self.reinit_after >= 1,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"tracker setting `{name}` out of range: {getattr(self, name)!r}")
+
+
+@dataclass
+class TrackerStats:
+    """Innovation statistics: counts and the last normalized innovation squared (NIS)."""
+
+    updates: int = 0
+    range_only: int = 0
+    rejected: int = 0
+    reinits: int = 0
+    bad_input: int = 0
+    last_nis: float | None = None
+    nis_sum: float = 0.0
+    nis_count: int = 0
+    last_innovation: tuple[float, ...] = ()
+
+    @property
+    def mean_nis(self) -> float | None:
+        return self.nis_sum / self.nis_count if self.nis_count else None
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    """What one update did: 'joint', 'range', 'rejected', 'init', 'waiting' (no angle yet) or 'bad'."""
+
+    kind: str
+    nis: float | None = None
+    aoa_used: bool = False
+
+
+def rotation_frd_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """R such that v_ned = R @ v_frd (ZYX Euler angles)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class _Frame:
+    antenna_ned: np.ndarray  # (3,)
+    r_body_to_ned: np.ndarray  # (3, 3)
+
+
+def array_angle_rad(target_xy: Sequence[float], tag_z_ned: float, frame: _Frame) -> float:
+    """What a two-antenna array along body y reads for a tag at (x, y, tag_z): asin(u_y / |u|), rad."""
+    d = np.array([target_xy[0], target_xy[1], tag_z_ned]) - frame.antenna_ned
+    n = float(np.linalg.norm(d))
+    if n < 1e-6:
+        return 0.0
+    s = float(frame.r_body_to_ned[:, 1] @ d) / n
+    return math.asin(max(-1.0, min(1.0, s)))
+
+
+def _angle_and_grad(p_xy: np.ndarray, tag_z: float, frame: _Frame) -> tuple[float, np.ndarray]:
+    d = np.array([p_xy[0], p_xy[1], tag_z]) - frame.antenna_ned
+    n = float(np.linalg.norm(d))
+    if n < 1e-6:
+        return 0.0, np.zeros(2)
+    e = frame.r_body_to_ned[:, 1]
+    s = float(e @ d) / n
+    s = max(-0.999999, min(0.999999, s))
+    ds_dd = e / n - s * d / (n * n)
+    return math.asin(s), ds_dd[:2] / math.sqrt(1.0 - s * s)
+
+
+class TargetTracker:
+    """EKF on the target's NED (x, y, vx, vy), with the firmware's moving average in an augmented state.
+
+    State layout: [x, y, vx, vy, past positions (N-1 x 2, newest first), per-frame angle noises (N)].
+    """
+
+    def __init__(self, params: TrackerParams | None = None, calibration: CalibrationLike | None = None) -> None:
+        self.params = params or TrackerParams()
+        self.params.validate()
+        self.calibration = calibration
+        self.stats = TrackerStats()
+        n = self.params.average_n
+        self._n = n
+        self._ip = 4  # first past-position index
+        self._iw = 4 + 2 * (n - 1)  # first noise index
+        self._dim = self._iw + n
+        self.x: np.ndarray | None = None
+        self.P: np.ndarray | None = None
+        self.t: float | None = None
+        self._frames: deque[_Frame] = deque(maxlen=n)  # newest first; frames[0] = current sample's pose
+        self._rejected_run = 0
+        self._sigma_w = self.params.aoa_sigma_rad * math.sqrt(n)
+
+    # -- geometry ----------------------------------------------------------------------------------
+    @property
+    def tag_z_ned(self) -> float:
+        return self.params.ground_z_m - self.params.tag_height_m
+
+    def make_frame(self, drone_pos_ned: Sequence[float], yaw_rad: float, roll_rad: float = 0.0, pitch_rad: float = 0.0) -> _Frame:
+        r = rotation_frd_to_ned(roll_rad, pitch_rad, yaw_rad)
+        antenna = np.asarray(drone_pos_ned, dtype=float)[:3] + r @ np.array([0.0, 0.0, -self.params.antenna_height_m])
+        return _Frame(antenna, r)
+
+    @property
+    def initialized(self) -> bool:
+        return self.x is not None
+
+    def reset(self) -> None:
+        self.x = None
+        self.P = None
+        self.t = None
+        self._frames.clear()
+        self._rejected_run = 0
+
+    # -- prediction --------------------------------------------------------------------------------
+    def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(F, Q) of the 4-state kinematics over dt."""
+        q = self.params.accel_psd_m2_s3
+        tau = self.params.velocity_tau_s
+        if tau is None:
+            a, b = 1.0, dt
+        else:
+            a = math.exp(-dt / tau)
+            b = tau * (1.0 - a)
+        f = np.eye(4)
+        f[0, 2] = f[1, 3] = b
+        f[2, 2] = f[3, 3] = a
+        qq = np.zeros((4, 4))
+        q11, q12, q22 = q * dt**3 / 3.0, q * dt**2 / 2.0, q * dt
+        for i in (0, 1):
+            qq[i, i] = q11
+            qq[i, i + 2] = qq[i + 2, i] = q12
+            qq[i + 2, i + 2] = q22
+        return f, qq
+
+    def predict(self, t: float) -> None:
+        """Advances the kinematic state to time t (s); the buffered past samples stay where they are."""
+        if self.x is None or self.t is None:
+            return
+        dt = t - self.t
+        if dt <= 0:
+            return
+        f, q = self._transition(dt)
+        k = slice(0, 4)
+        self.x[k] = f @ self.x[k]
+        self.P[k, :] = f @ self.P[k, :]
+        self.P[:, k] = self.P[:, k] @ f.T
+        self.P[k, k] += q
+        self.t = t
+        self._clamp_speed()
+
+    def _clamp_speed(self) -> None:
+        v = self.x[2:4]
+        s = float(np.hypot(v[0], v[1]))
+        if s > self.params.max_speed_m_s:
+            self.x[2:4] = v * (self.params.max_speed_m_s / s)
+
+    def estimate(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(pos_xy (2,), vel_xy (2,), cov (4, 4) of [x, y, vx, vy]) extrapolated to t, without changing the filter.
+
+        None before the first sample with an angle.
+        """
+        if self.x is None:
+            return None
+        x = self.x[:4].copy()
+        p = self.P[:4, :4].copy()
+        if t is not None and self.t is not None and t > self.t:
+            f, q = self._transition(t - self.t)
+            x = f @ x
+            p = f @ p @ f.T + q
+        return x[:2], x[2:4], p
+
+    # -- update ------------------------------------------------------------------------------------
+    def _initialize(self, t: float, range_m: float, aoa_rad: float, frame: _Frame) -> None:
+        pr = self.params
+        dz = self.tag_z_ned - frame.antenna_ned[2]
+        planar = math.sqrt(max(range_m**2 - dz**2, 0.01))
+        el = math.atan2(abs(dz), planar)
+        s = max(-1.0, min(1.0, math.sin(aoa_rad) / max(math.cos(el), 1e-3)))
+        az = math.asin(s)
+        # level approximation for the start: bearing = yaw + azimuth
+        yaw = math.atan2(frame.r_body_to_ned[1, 0], frame.r_body_to_ned[0, 0])
+        th = yaw + az
+        p0 = frame.antenna_ned[:2] + planar * np.array([math.cos(th), math.sin(th)])
+        n = self._n
+        x = np.zeros(self._dim)
+        x[0:2] = p0
+        for j in range(n - 1):
+            x[self._ip + 2 * j : self._ip + 2 * j + 2] = p0
+        P = np.zeros((self._dim, self._dim))
+        sp2 = pr.init_pos_sigma_m**2
+        pos_idx = [0] + [self._ip + 2 * j for j in range(n - 1)]
+        for a in pos_idx:  # all past positions: the same unknown point (static start), plus a little slack
+            for b in pos_idx:
+                P[a, b] = P[a + 1, b + 1] = sp2
+            P[a, a] += 0.01 * sp2
+            P[a + 1, a + 1] += 0.01 * sp2
+        P[2, 2] = P[3, 3] = pr.init_vel_sigma_m_s**2
+        for j in range(n):
+            P[self._iw + j, self._iw + j] = self._sigma_w**2
+        self.x, self.P, self.t = x, P, t
+        self._frames.clear()
+        for _ in range(n):
+            self._frames.append(frame)
+        self._rejected_run = 0
+
+    def _shift_noise(self) -> None:
+        """A new ranging frame: the oldest per-frame angle noise leaves the window, a fresh one enters."""
+        iw, n = self._iw, self._n
+        idx = list(range(iw, iw + n))
+        if n > 1:
+            src = idx[:-1]
+            dst = idx[1:]
+            self.x[dst] = self.x[src]
+            self.P[dst, :] = self.P[src, :]
+            self.P[:, dst] = self.P[:, src]
+        self.x[iw] = 0.0
+        self.P[iw, :] = 0.0
+        self.P[:, iw] = 0.0
+        self.P[iw, iw] = self._sigma_w**2
+
+    def _shift_positions(self) -> None:
+        """After the update: the current position becomes the newest past position."""
+        n, ip = self._n, self._ip
+        if n <= 1:
+            return
+        for j in range(n - 2, 0, -1):
+            dst = [ip + 2 * j, ip + 2 * j + 1]
+            src = [ip + 2 * (j - 1), ip + 2 * (j - 1) + 1]
+            self.x[dst] = self.x[src]
+            self.P[dst, :] = self.P[src, :]
+            self.P[:, dst] = self.P[:, src]
+        dst = [ip, ip + 1]
+        self.x[dst] = self.x[[0, 1]]
+        self.P[dst, :] = self.P[[0, 1], :]
+        self.P[:, dst] = self.P[:, [0, 1]]
+
+    def _h_range(self, frame: _Frame) -> tuple[float, np.ndarray]:
+        d = np.array([self.x[0], self.x[1], self.tag_z_ned]) - frame.antenna_ned
+        r = float(np.linalg.norm(d))
+        h = np.zeros(self._dim)
+        if r > 1e-6:
+            h[0:2] = d[:2] / r
+        return r, h
+
+    def _h_aoa(self) -> tuple[float, np.ndarray]:
+        n = self._n
+        h = np.zeros(self._dim)
+        total = 0.0
+        for j, frame in enumerate(self._frames):
+            i = 0 if j == 0 else self._ip + 2 * (j - 1)
+            a, g = _angle_and_grad(self.x[i : i + 2], self.tag_z_ned, frame)
+            total += a
+            h[i : i + 2] += g / n
+        total += float(np.sum(self.x[self._iw : self._iw + n]))
+        h[self._iw : self._iw + n] = 1.0 / n
+        return total / n, h
+
+    def _apply(self, z: np.ndarray, hx: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float) -> float | None:
+        y = z - hx
+        S = H @ self.P @ H.T + R
+        try:
+            Si = np.linalg.inv(S)
+        except np.linalg.LinAlgError:
+            return None
+        nis = float(y @ Si @ y)
+        if not math.isfinite(nis) or nis > gate:
+            return -nis if math.isfinite(nis) else None
+        K = self.P @ H.T @ Si
+        self.x = self.x + K @ y
+        ikh = np.eye(self._dim) - K @ H
+        self.P = ikh @ self.P @ ikh.T + K @ R @ K.T
+        self.P = 0.5 * (self.P + self.P.T)
+        self.stats.last_innovation = tuple(float(v) for v in y)
+        return nis
+
+    def update(
+        self,
+        t: float,
+        range_m: float | None,
+        aoa_rad: float | None,
+        drone_pos_ned: Sequence[float],
+        yaw_rad: float,
+        roll_rad: float = 0.0,
+        pitch_rad: float = 0.0,
+    ) -> UpdateResult:
+        """One UWB sample at time t (s): slant range (m), mounted body-frame AoA (rad, None: no angle),
+        and the drone's pose then (NED position of the vehicle reference point, Euler angles, rad)."""
+        pr = self.params
+        vals = [t, yaw_rad, roll_rad, pitch_rad, *list(drone_pos_ned)[:3]]
+        if range_m is not None:
+            vals.append(range_m)
+        if aoa_rad is not None:
+            vals.append(aoa_rad)
+        if len(list(drone_pos_ned)) < 3 or not all(math.isfinite(v) for v in vals) or (range_m is not None and range_m <= 0):
+            self.stats.bad_input += 1
+            return UpdateResult("bad")
+        if self.calibration is not None and range_m is not None:
+            range_m, aoa_rad = self.calibration.correct(range_m, aoa_rad)
+        if aoa_rad is not None and abs(aoa_rad) > pr.aoa_cone_rad:
+            aoa_rad = None
+        frame = self.make_frame(drone_pos_ned, yaw_rad, roll_rad, pitch_rad)
+        if range_m is None:
+            self.predict(t)
+            return UpdateResult("waiting" if self.x is None else "rejected")
+        if self.x is None:
+            if aoa_rad is None:
+                return UpdateResult("waiting")
+            self._initialize(t, range_m, aoa_rad, frame)
+            self.stats.updates += 1
+            return UpdateResult("init", aoa_used=True)
+        if t < self.t:  # out of order: too late to use
+            self.stats.bad_input += 1
+            return UpdateResult("bad")
+        self.predict(t)
+        self._shift_noise()
+        self._frames.appendleft(frame)
+        rr = pr.range_sigma_m**2
+        r_hat, h_r = self._h_range(frame)
+        result: UpdateResult
+        nis = None
+        if aoa_rad is not None:
+            a_hat, h_a = self._h_aoa()
+            z = np.array([range_m, aoa_rad])
+            hx = np.array([r_hat, a_hat])
+            H = np.vstack([h_r, h_a])
+            R = np.diag([rr, 1e-8])
+            nis = self._apply(z, hx, H, R, pr.gate_chi2_joint)
+            if nis is not None and nis >= 0:
+                result = UpdateResult("joint", nis, True)
+        if nis is None or nis < 0:
+            nis = self._apply(np.array([range_m]), np.array([r_hat]), h_r[None, :], np.array([[rr]]), pr.gate_chi2_range)
+            if nis is not None and nis >= 0:
+                result = UpdateResult("range", nis, False)
+                self.stats.range_only += 1
+            else:
+                result = UpdateResult("rejected", None if nis is None else -nis)
+        if result.kind == "rejected":
+            self.stats.rejected += 1
+            self._rejected_run += 1
+            self._shift_positions()
+            if self._rejected_run >= pr.reinit_after and aoa_rad is not None:
+                self._initialize(t, range_m, aoa_rad, frame)
+                self.stats.reinits += 1
+                return UpdateResult("init", aoa_used=True)
+            return result
+        self._rejected_run = 0
+        self.stats.updates += 1
+        self.stats.last_nis = result.nis
+        if result.nis is not None:
+            self.stats.nis_sum += result.nis
+            self.stats.nis_count += 1
+        self._clamp_speed()
+        self._shift_positions()
+        return result
+
+    def skip_frame(self, t: float, drone_pos_ned: Sequence[float], yaw_rad: float, roll_rad: float = 0.0, pitch_rad: float = 0.0) -> None:
+        """A ranging frame the firmware averaged but we never received (e.g. a logger that missed a line):
+        the window moves on without a measurement."""
+        if self.x is None or self.t is None or t < self.t:
+            return
+        self.predict(t)
+        self._shift_noise()
+        self._frames.appendleft(self.make_frame(drone_pos_ned, yaw_rad, roll_rad, pitch_rad))
+        self._shift_positions()
+
+    def covariance_xy(self) -> tuple[float, float, float] | None:
+        """(xx, xy, yy) position covariance now, m^2 (FollowerStatus.target_cov_m2)."""
+        if self.P is None:
+            return None
+        return float(self.P[0, 0]), float(self.P[0, 1]), float(self.P[1, 1])
+
+    def info(self) -> dict[str, Any]:
+        s = self.stats
+        return {
+            "updates": s.updates,
+            "range_only": s.range_only,
+            "rejected": s.rejected,
+            "reinits": s.reinits,
+            "bad_input": s.bad_input,
+            "mean_nis": s.mean_nis,
+        }

@@ -1,0 +1,467 @@
+"""`uwbf replay-flight DIR`: replays a real flight's logs through the target tracker, open loop.
+
+Reads a flight in the layout of shared/datasets/paper-flights (one value or one x,y,z row per line, 10 Hz,
+row i of every file is the same instant), drops the logger's repeated stale rows, runs the tracker on the
+UWB, yaw and PX4 position logs, and compares the target estimate with the mocap truth over rows 15..1200,
+beside the paper's raw method on the same rows. Frames: PX4 local NED for the drone; the mocap lab frame
+(z down) for the truth; the estimate is moved to the lab frame with the mocap drone position at row 15,
+exactly as the paper's plotting script did.
+
+Calibration of the reported flight comes from the characterization data (CH5 static placements) or from
+the OTHER flight (its measured-vs-mocap AoA and range), never from the flight itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from services.follower.tracker import TargetTracker, TrackerParams
+
+FIRST_ROW = 15  # the logger's start-up zeros end here
+LAST_ROW = 1200  # the paper's plots end at t = 120 s (exclusive, as their script's slice)
+DRIVER_RANGE_OFFSET_M = 0.10  # the paper's driver added this to the device's range
+PAPER_ANTENNA_OFFSET_M = 0.24  # the paper's h_d, also what its plotting script used for the projection
+FILES = {
+    "t": "time_vec.csv",
+    "range": "Uwb_range.csv",
+    "aoa_deg": "Uwb_aoa.csv",
+    "yaw": "yaw_estim.csv",
+    "pos_est": "drone_xy_pos_estim.csv",
+    "pos_mocap": "drone_xy_pos.csv",
+    "target": "target_xy_pos.csv",
+    "true_range": "ranges.csv",
+    "true_angle_deg": "angles.csv",
+}
+
+
+class FlightError(ValueError):
+    """A flight directory that cannot be replayed (the message names the file)."""
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One flight's logs as arrays (rows = 10 Hz instants). Units: s, m, rad (aoa_deg / true_angle_deg: deg)."""
+
+    name: str
+    t: np.ndarray
+    range: np.ndarray  # slant, m, as logged (with the driver's +0.10 m)
+    aoa_deg: np.ndarray
+    yaw: np.ndarray  # PX4 yaw estimate, rad, NED
+    pos_est: np.ndarray  # (n, 3) PX4 local NED
+    pos_mocap: np.ndarray  # (n, 3) lab frame, z down
+    target: np.ndarray  # (n, 3) lab frame, z down
+    true_range: np.ndarray | None = None  # planar, m (mocap)
+    true_angle_deg: np.ndarray | None = None  # AoA truth from mocap, deg
+
+
+def load_flight(path: str | Path) -> Flight:
+    """Reads the CSV files of one flight directory; raises FlightError naming a missing or bad file."""
+    d = Path(path)
+    if not d.is_dir():
+        raise FlightError(f"{d}: not a directory")
+    arrays = {}
+    for key, fname in FILES.items():
+        f = d / fname
+        if not f.exists():
+            if key in ("true_range", "true_angle_deg"):
+                arrays[key] = None
+                continue
+            raise FlightError(f"{f}: missing")
+        try:
+            a = np.genfromtxt(f, delimiter=",", dtype=float)
+        except ValueError as exc:
+            raise FlightError(f"{f}: unreadable: {exc}") from None
+        arrays[key] = a
+    n = len(arrays["t"])
+    for key, a in arrays.items():
+        if a is None:
+            continue
+        want = (n, 3) if key in ("pos_est", "pos_mocap", "target") else (n,)
+        if a.shape != want:
+            raise FlightError(f"{d / FILES[key]}: shape {a.shape}, expected {want}")
+    return Flight(name=d.name, **arrays)
+
+
+def stale_rows(f: Flight) -> np.ndarray:
+    """True where a row repeats the previous row's range AND AoA (the driver republished old values),
+    and on the logger's start-up zeros (range 0)."""
+    stale = np.zeros(len(f.t), dtype=bool)
+    stale[1:] = (f.range[1:] == f.range[:-1]) & (f.aoa_deg[1:] == f.aoa_deg[:-1])
+    stale |= ~(f.range > 0)
+    return stale
+
+
+def paper_raw_estimate(f: Flight, antenna_offset_m: float = PAPER_ANTENNA_OFFSET_M) -> np.ndarray:
+    """The paper's raw method (their plotting script), lab frame x, y (n, 2); NaN where undefined."""
+    with np.errstate(invalid="ignore"):
+        rho = np.sqrt(f.range**2 - antenna_offset_m**2)
+    th = np.deg2rad(f.aoa_deg) + f.yaw
+    return np.c_[rho * np.cos(th), rho * np.sin(th)] + f.pos_est[:, :2] + f.pos_mocap[FIRST_ROW, :2]
+
+
+def error_metrics(est_xy: np.ndarray, f: Flight, rows: slice = slice(FIRST_ROW, LAST_ROW)) -> dict:
+    """2-D RMS and per-axis max abs error (m) of an estimate against the mocap target over ``rows``."""
+    e = (est_xy - f.target[:, :2])[rows]
+    e = e[np.all(np.isfinite(e), axis=1)]
+    if len(e) == 0:
+        return {"rms_m": None, "max_x_m": None, "max_y_m": None, "rows": 0}
+    return {
+        "rms_m": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))),
+        "max_x_m": float(np.max(np.abs(e[:, 0]))),
+        "max_y_m": float(np.max(np.abs(e[:, 1]))),
+        "rows": int(len(e)),
+    }
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return np.angle(np.exp(1j * a))
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Heights of the replay, m: tag above the lab floor, the drone's reference point above the floor at
+    take-off (so ground_z = + that in local NED), antenna above the drone's reference point."""
+
+    tag_height_m: float
+    ground_below_takeoff_m: float
+    antenna_height_m: float = PAPER_ANTENNA_OFFSET_M
+
+
+def setup_geometry(f: Flight, antenna_height_m: float = PAPER_ANTENNA_OFFSET_M) -> Geometry:
+    """Heights measured once at set-up (row 15, before take-off, as the paper took its origin there)."""
+    return Geometry(float(-f.target[FIRST_ROW, 2]), float(-f.pos_mocap[FIRST_ROW, 2]), antenna_height_m)
+
+
+def true_measurements(f: Flight, g: Geometry, average_n: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """What an ideal device would have reported, from the mocap: (slant range m, averaged array angle rad).
+
+    The angle is the two-antenna reading asin(cos(el) sin(az)) (az: mocap AoA truth), averaged over the
+    firmware's ``average_n`` frames like the device's output, so a calibration fitted on it carries bias only.
+    """
+    d = f.target - f.pos_mocap
+    d[:, 2] += g.antenna_height_m  # antenna above the drone's reference point (z down)
+    planar = np.hypot(d[:, 0], d[:, 1])
+    slant = np.sqrt(planar**2 + d[:, 2] ** 2)
+    if f.true_angle_deg is not None:
+        az = _wrap(np.deg2rad(f.true_angle_deg))
+    else:
+        az = _wrap(np.arctan2(d[:, 1], d[:, 0]) - f.yaw)
+    el = np.arctan2(np.abs(d[:, 2]), planar)
+    arr = np.arcsin(np.cos(el) * np.sin(az))
+    if average_n > 1:
+        k = np.ones(average_n) / average_n
+        avg = np.convolve(arr, k, mode="full")[: len(arr)]
+        avg[: average_n - 1] = arr[: average_n - 1]
+    else:
+        avg = arr
+    return slant, avg
+
+
+# A flight covers a narrow, confounded patch (1.3-1.9 m, measured -15..+16 deg, while the tag's aspect changes
+# with the turns): finer tables fitted on one flight did not transfer to the other (2-D RMS 0.22-0.29 m
+# instead of 0.18-0.21 m), so the flight calibration is one constant range bias and one AoA offset.
+RANGE_KNOTS_M = (1.5,)
+AOA_KNOTS_RAD = (0.0,)
+
+
+def calibration_from_flight(f: Flight, average_n: int = 10, antenna_height_m: float = PAPER_ANTENNA_OFFSET_M):
+    """A Calibration fitted on a calibration flight's measured vs mocap-true range and AoA (fresh rows 15..1200)."""
+    from services.uwb_driver.calibration import Calibration
+
+    g = setup_geometry(f, antenna_height_m)
+    slant, avg = true_measurements(f, g, average_n)
+    rows = np.zeros(len(f.t), dtype=bool)
+    rows[FIRST_ROW:LAST_ROW] = True
+    rows &= ~stale_rows(f)
+    mr = f.range[rows] - DRIVER_RANGE_OFFSET_M
+    ma = np.deg2rad(f.aoa_deg[rows])
+    return Calibration.fit(ma, avg[rows], mr, slant[rows], RANGE_KNOTS_M, AOA_KNOTS_RAD, channel=5, aoa_valid_rad=math.radians(75.0))
+
+
+_CHAR_RE = re.compile(r"r=(\d+)__a=([+-]\d+)")
+
+
+def calibration_from_characterization(root: str | Path, channel: int = 5):
+    """A Calibration fitted on the static characterization files (misure_CH<channel>/{Aoas,Ranges}/RANGE_*/)."""
+    from services.uwb_driver.calibration import Calibration
+
+    base = Path(root)
+    if (base / f"misure_CH{channel}").is_dir():
+        base = base / f"misure_CH{channel}"
+    ma, ta, mr, tr = [], [], [], []
+    for af in sorted((base / "Aoas").glob("RANGE_*/AOA__*.csv")):
+        m = _CHAR_RE.search(af.name)
+        if not m:
+            continue
+        r_cm, a_deg = int(m.group(1)), int(m.group(2))
+        if abs(a_deg) > 75:
+            continue
+        rf = base / "Ranges" / af.parent.name / af.name.replace("AOA__", "RANGE__")
+        aoa = np.atleast_1d(np.genfromtxt(af, delimiter=",", dtype=float))
+        rng = np.atleast_1d(np.genfromtxt(rf, delimiter=",", dtype=float)) if rf.exists() else np.full(len(aoa), np.nan)
+        n = min(len(aoa), len(rng))
+        ma.append(np.deg2rad(aoa[:n]))
+        ta.append(np.full(n, math.radians(a_deg)))
+        mr.append(rng[:n] / 100.0)
+        tr.append(np.full(n, r_cm / 100.0))
+    if not ma:
+        raise FlightError(f"{root}: no characterization files (misure_CH{channel}/Aoas/RANGE_*/AOA__*.csv)")
+    knots_r = sorted({float(x[0]) for x in tr})
+    knots_a = tuple(math.radians(a) for a in (-75, -60, -45, -30, -15, 0, 15, 30, 45, 60, 75))
+    return Calibration.fit(
+        np.concatenate(ma), np.concatenate(ta), np.concatenate(mr), np.concatenate(tr), knots_r, knots_a, channel=channel
+    )
+
+
+# Selected on a small grid (accel_psd 0.02/0.1/0.5, aoa sigma 3/6/10 deg, average_n 1/10) on flight
+# 2024-05-27T16-30-37 calibrated from 17-13-45; the best on 17-13-45 (3 deg) gives the same figures within 2 mm.
+DEFAULT_PARAMS = TrackerParams(
+    accel_psd_m2_s3=0.02,
+    range_sigma_m=0.04,
+    aoa_sigma_rad=math.radians(6.0),
+    average_n=10,
+    aoa_cone_rad=math.radians(60.0),
+)
+
+
+def run_tracker(f: Flight, params: TrackerParams = DEFAULT_PARAMS, calibration=None, rows: slice = slice(FIRST_ROW, LAST_ROW)) -> dict:
+    """Runs the tracker open loop over ``rows``; returns lab-frame estimates (n, 2), their position
+    covariance (n, 2, 2) and the tracker's innovation statistics. Rows before the first update are NaN."""
+    g = setup_geometry(f, params.antenna_height_m)
+    params = replace(params, tag_height_m=g.tag_height_m, ground_z_m=g.ground_below_takeoff_m)
+    tr = TargetTracker(params, calibration)
+    stale = stale_rows(f)
+    n = len(f.t)
+    est = np.full((n, 2), np.nan)
+    cov = np.full((n, 2, 2), np.nan)
+    offset = f.pos_mocap[FIRST_ROW, :2]
+    for i in range(rows.start, min(rows.stop, n)):
+        t = float(f.t[i])
+        pose = f.pos_est[i]
+        if stale[i]:
+            tr.skip_frame(t, pose, float(f.yaw[i]))
+        else:
+            tr.update(t, float(f.range[i]) - DRIVER_RANGE_OFFSET_M, math.radians(float(f.aoa_deg[i])), pose, float(f.yaw[i]))
+        e = tr.estimate(t)
+        if e is not None:
+            est[i] = e[0] + offset
+            cov[i] = e[2][:2, :2]
+    return {"est": est, "cov": cov, "stats": tr.info(), "stale_rows": int(stale[rows].sum())}
+
+
+def replay(flight_dir: str | Path, calibration=None, params: TrackerParams = DEFAULT_PARAMS) -> dict:
+    """Both methods on one flight: {"tracker": metrics, "paper_raw": metrics, ...}."""
+    f = load_flight(flight_dir)
+    raw = paper_raw_estimate(f)
+    res = run_tracker(f, params, calibration)
+    return {
+        "flight": f.name,
+        "tracker": error_metrics(res["est"], f),
+        "paper_raw": error_metrics(raw, f),
+        "stale_rows_dropped": res["stale_rows"],
+        "tracker_stats": res["stats"],
+        "_flight": f,
+        "_raw": raw,
+        "_est": res["est"],
+        "_cov": res["cov"],
+    }
+
+
+# ---------------------------------------------------------------------------------------------- figures
+def write_figures(result: dict, out: Path, calibration=None) -> list[Path]:
+    """The paper's real-flight figures (Figs. 25-30) for this replay, as PNG files in ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    f: Flight = result["_flight"]
+    raw, est = result["_raw"], result["_est"]
+    s = slice(FIRST_ROW, LAST_ROW)
+    t = f.t[s]
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+
+    def save(fig, name):
+        p = out / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        paths.append(p)
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(f.target[s, 1], f.target[s, 0], label="target (mocap)")
+    ax.plot(f.pos_mocap[s, 1], f.pos_mocap[s, 0], label="drone (mocap)")
+    ax.set_xlabel("y east [m]"), ax.set_ylabel("x north [m]"), ax.axis("equal"), ax.grid(True), ax.legend()
+    ax.set_title(f"Fig. 25: trajectories, {f.name}")
+    save(fig, "fig25_trajectories.png")
+
+    g = setup_geometry(f)
+    slant, avg = true_measurements(f, g, 1)
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.plot(t, f.aoa_deg[s], label="UWB AoA")
+    if f.true_angle_deg is not None:
+        ax.plot(t, np.rad2deg(_wrap(np.deg2rad(f.true_angle_deg[s]))), label="mocap")
+    if calibration is not None:
+        corr = [calibration.correct(r, math.radians(a))[1] for r, a in zip(f.range[s] - DRIVER_RANGE_OFFSET_M, f.aoa_deg[s])]
+        ax.plot(t, [np.nan if c is None else math.degrees(c) for c in corr], label="UWB AoA calibrated", alpha=0.7)
+    ax.axhline(0.0, color="r", ls=":")
+    ax.set_xlabel("t [s]"), ax.set_ylabel("AoA [deg]"), ax.grid(True), ax.legend(), ax.set_title("Fig. 26: angle of arrival")
+    save(fig, "fig26_aoa.png")
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.plot(t, f.range[s] - DRIVER_RANGE_OFFSET_M, label="UWB slant range (driver offset removed)")
+    ax.plot(t, slant[s], label="mocap slant range")
+    if f.true_range is not None:
+        ax.plot(t, f.true_range[s], label="mocap planar range", alpha=0.6)
+    ax.set_xlabel("t [s]"), ax.set_ylabel("range [m]"), ax.grid(True), ax.legend(), ax.set_title("Fig. 27: range")
+    save(fig, "fig27_range.png")
+
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    ax.plot(t, -f.pos_est[s, 2], label="PX4 estimate")
+    ax.plot(t, -(f.pos_mocap[s, 2] - f.pos_mocap[FIRST_ROW, 2]), label="mocap")
+    ax.axhline(0.4, color="r", ls=":")
+    ax.set_xlabel("t [s]"), ax.set_ylabel("height [m]"), ax.grid(True), ax.legend(), ax.set_title("Fig. 28: flight height")
+    save(fig, "fig28_height.png")
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.plot(f.target[s, 1], f.target[s, 0], label="target (mocap)")
+    ax.plot(raw[s, 1], raw[s, 0], label="paper raw", alpha=0.6)
+    ax.plot(est[s, 1], est[s, 0], label="tracker")
+    ax.set_xlabel("y east [m]"), ax.set_ylabel("x north [m]"), ax.axis("equal"), ax.grid(True), ax.legend()
+    ax.set_title("Fig. 29: true and estimated target")
+    save(fig, "fig29_target_estimate.png")
+
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for k, name in enumerate("xy"):
+        axs[k].plot(t, raw[s, k] - f.target[s, k], label="paper raw", alpha=0.6)
+        axs[k].plot(t, est[s, k] - f.target[s, k], label="tracker")
+        axs[k].set_ylabel(f"{name} error [m]"), axs[k].grid(True), axs[k].legend()
+    axs[1].set_xlabel("t [s]")
+    axs[0].set_title("Fig. 30: target localization error")
+    save(fig, "fig30_errors.png")
+    return paths
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
+def write_report(results: dict, out: Path, figures: list[Path]) -> Path:
+    """A markdown report of every calibration variant's metrics (and the figures)."""
+    lines = [f"# replay-flight {results['flight']}", "", "Rows 15..1200 (t = 1.5 .. 120 s), error against the mocap target, lab frame.", ""]
+    lines += [f"Stale rows dropped: {results['stale_rows_dropped']}", ""]
+    lines += ["| method | calibration | 2-D RMS m | max abs x m | max abs y m |", "| --- | --- | --- | --- | --- |"]
+    m = results["paper_raw"]
+    lines.append(f"| paper raw | none | {_fmt(m['rms_m'])} | {_fmt(m['max_x_m'])} | {_fmt(m['max_y_m'])} |")
+    for name, v in results["variants"].items():
+        m = v["tracker"]
+        lines.append(f"| tracker | {name} | {_fmt(m['rms_m'])} | {_fmt(m['max_x_m'])} | {_fmt(m['max_y_m'])} |")
+    lines += ["", f"Reported tracker (the `tracker` key of --json): calibration `{results['reported']}`.", ""]
+    for p in figures:
+        lines.append(f"![{p.stem}]({p.name})")
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def _other_flight(d: Path) -> Path | None:
+    sibs = sorted(p for p in d.parent.iterdir() if p.is_dir() and p != d and (p / "Uwb_range.csv").exists())
+    return sibs[0] if sibs else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="uwbf replay-flight", description=__doc__.splitlines()[0])
+    ap.add_argument("dir", help="flight directory (paper-flights layout)")
+    src = ap.add_mutually_exclusive_group()
+    src.add_argument("--calibration", help="calibration file (uwbf uwb characterize output)")
+    src.add_argument("--calibrate-from", metavar="OTHER_DIR", help="fit the calibration on this other flight")
+    src.add_argument("--characterization", metavar="DIR", help="fit the calibration on the static CH5 characterization data")
+    src.add_argument("--no-calibration", action="store_true", help="the tracker without any calibration")
+    ap.add_argument("--out", help="directory for the figures (PNG) and report.md")
+    ap.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+    ap.add_argument("--accel-psd", type=float, default=DEFAULT_PARAMS.accel_psd_m2_s3, help="tracker process noise, m^2/s^3")
+    ap.add_argument("--average-n", type=int, default=DEFAULT_PARAMS.average_n, help="firmware PAVRG the tracker models")
+    args = ap.parse_args(argv)
+
+    from services.uwb_driver.calibration import Calibration, CalibrationError
+
+    d = Path(args.dir)
+    try:
+        params = replace(DEFAULT_PARAMS, accel_psd_m2_s3=args.accel_psd, average_n=args.average_n)
+        params.validate()
+    except ValueError as exc:
+        print(f"uwbf replay-flight: {exc}", file=sys.stderr)
+        return 2
+    try:
+        flight = load_flight(d)
+        variants: dict[str, object] = {}
+        reported = "none"
+        if args.calibration:
+            variants["file"] = Calibration.load(args.calibration)
+            reported = "file"
+        elif args.calibrate_from:
+            if Path(args.calibrate_from).resolve() == d.resolve():
+                print("uwbf replay-flight: --calibrate-from must be another flight, never the reported one", file=sys.stderr)
+                return 2
+            variants["other-flight"] = calibration_from_flight(load_flight(args.calibrate_from), params.average_n)
+            reported = "other-flight"
+        elif args.characterization:
+            variants["characterization"] = calibration_from_characterization(args.characterization)
+            reported = "characterization"
+        elif not args.no_calibration:
+            # default: report both calibration sources when they can be found beside the flight
+            other = _other_flight(d)
+            if other is not None:
+                variants["other-flight"] = calibration_from_flight(load_flight(other), params.average_n)
+                reported = "other-flight"
+            char = d.parent.parent / "uwb-characterization"
+            if char.is_dir():
+                variants["characterization"] = calibration_from_characterization(char)
+                if reported == "none":
+                    reported = "characterization"
+        variants["none"] = None
+    except (FlightError, CalibrationError, OSError) as exc:
+        print(f"uwbf replay-flight: {exc}", file=sys.stderr)
+        return 2
+
+    results: dict = {"flight": flight.name, "variants": {}}
+    base = None
+    for name, cal in variants.items():
+        r = replay(d, cal, params)
+        results["variants"][name] = {"tracker": r["tracker"], "tracker_stats": r["tracker_stats"]}
+        if name == reported:
+            base = r
+    results["reported"] = reported
+    results["tracker"] = base["tracker"]
+    results["paper_raw"] = base["paper_raw"]
+    results["stale_rows_dropped"] = base["stale_rows_dropped"]
+
+    if args.out:
+        out = Path(args.out)
+        figs = write_figures(base, out, variants.get(reported))
+        write_report(results, out, figs)
+    if args.json:
+        doc = {k: results[k] for k in ("tracker", "paper_raw", "flight", "reported", "stale_rows_dropped")}
+        doc["variants"] = {k: v["tracker"] for k, v in results["variants"].items()}
+        print(json.dumps(doc))
+    else:
+        for name, v in results["variants"].items():
+            m = v["tracker"]
+            print(f"tracker [{name:16s}] rms {_fmt(m['rms_m'])} m  max x {_fmt(m['max_x_m'])} m  max y {_fmt(m['max_y_m'])} m")
+        m = results["paper_raw"]
+        print(f"paper raw                   rms {_fmt(m['rms_m'])} m  max x {_fmt(m['max_x_m'])} m  max y {_fmt(m['max_y_m'])} m")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
