@@ -1,0 +1,153 @@
+"""`uwbf follower`: the FollowerCore wired to Zenoh (thin shell; the logic is in core.py).
+
+Reads uwb/measurement, vehicle/state, vehicle/event, follower/control; writes vehicle/setpoint (every tick
+while streaming, and on each control step), vehicle/command (on transitions) and follower/status (on EVERY
+tick, stamped with the tick's time: the simulated world paces itself on these stamps). Callbacks only queue
+the samples; one loop feeds the core in arrival order, with now = the service clock (wall or --clock sim).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import threading
+import time
+from typing import Annotated, Any
+
+import msgspec
+
+from schemas.follower import FollowerControl
+from schemas.uwb import UwbMeasurement
+from schemas.vehicle import VehicleEvent, VehicleState
+from services.follower.config import FollowerConfig, load_preset
+from services.follower.core import FollowerCore, FollowerOutput
+from services.runtime import CommonSettings, RateLimitedLog, ServiceContext, load_settings, run_service
+
+SERVICE = "follower"
+
+
+class FollowerSettings(CommonSettings, kw_only=True):
+    """The follower control loop."""
+
+    controller: Annotated[str, msgspec.Meta(description="control law: paper | uwbf")] = "paper"
+    config: Annotated[str, msgspec.Meta(description="follower configuration: preset name (paper-sim, paper-real) or a TOML path")] = "paper-sim"
+    auto_start: Annotated[bool, msgspec.Meta(description="start (arm, take off, follow) without an operator's start: simulation only")] = False
+    tick_hz: Annotated[float, msgspec.Meta(gt=0.0, le=100.0, description="setpoint stream and status rate, Hz")] = 10.0
+    set: Annotated[list[str], msgspec.Meta(description="override of a FollowerConfig field, field=value")] = []
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["kp=2.0", "tag=null"]`` -> ``{"kp": 2.0, "tag": None}``; ValueError for an item without '='."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, raw = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ValueError(f"override {item!r} is not field=value")
+        raw = raw.strip()
+        try:
+            value = json.loads(raw)
+        except ValueError:
+            value = raw
+        out[name] = value
+    return out
+
+
+def build_config(settings: FollowerSettings) -> FollowerConfig:
+    """The preset or file named by ``config`` with the ``set`` overrides; SystemExit(2) naming the setting."""
+    try:
+        config = load_preset(settings.config)
+    except ValueError as exc:
+        _settings_error("config", exc)
+    try:
+        return config.with_overrides(parse_overrides(settings.set))
+    except ValueError as exc:
+        _settings_error("set", exc)
+    raise AssertionError("unreachable")
+
+
+def _settings_error(name: str, exc: Exception) -> None:
+    print(f"uwbf {SERVICE}: setting `{name}` (--{name.replace('_', '-')} / UWBF_{name.upper()}): {exc}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def main(argv: list[str] | None = None) -> int:
+    settings, _ = load_settings(FollowerSettings, SERVICE, argv)
+    config = build_config(settings)
+    try:
+        core = FollowerCore(config, settings.controller, settings.auto_start, command_id_base=int(time.time() * 1000) % 2**31)
+    except ValueError as exc:
+        _settings_error("controller", exc)
+    return run_service(SERVICE, settings, lambda ctx: run_loop(ctx, core))
+
+
+def run_loop(ctx: ServiceContext, core: FollowerCore) -> None:
+    """Feeds the core from the bus until stopped (the service body)."""
+    settings: FollowerSettings = ctx.settings
+    inbox: queue.Queue = queue.Queue()
+    ctx.bus.subscribe("uwb/measurement", lambda r: inbox.put(("uwb", r.msg)), UwbMeasurement)
+    ctx.bus.subscribe("vehicle/state", lambda r: inbox.put(("state", r.msg)), VehicleState)
+    ctx.bus.subscribe("vehicle/event", lambda r: inbox.put(("event", r.msg)), VehicleEvent)
+    ctx.bus.subscribe("follower/control", lambda r: inbox.put(("control", r.msg)), FollowerControl)
+    pub_setpoint = ctx.bus.publisher("vehicle/setpoint")
+    pub_command = ctx.bus.publisher("vehicle/command")
+    pub_status = ctx.bus.publisher("follower/status")
+    warn = RateLimitedLog(ctx.log)
+    lock = threading.Lock()
+    handlers = {"uwb": core.on_uwb, "state": core.on_vehicle_state, "event": core.on_vehicle_event, "control": core.on_control}
+    counters = {"inputs_processed": 0, "ticks": 0, "dropped_before_clock": 0}
+
+    def ticker() -> None:
+        for now in ctx.periodic(1.0 / settings.tick_hz):
+            inbox.put(("tick", now))
+        inbox.put(("stop", None))
+
+    thread = threading.Thread(target=ticker, name="follower-tick", daemon=True)
+    thread.start()
+    ctx.log.info("controller %s, config %s, auto_start %s", core.controller_name, core.config.name, core.auto_start)
+    try:
+        while not ctx.stop.is_set():
+            try:
+                kind, value = inbox.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if kind == "stop":
+                break
+            with lock:
+                if kind == "tick":
+                    out = core.tick(value)
+                    counters["ticks"] += 1
+                elif not ctx.clock.ready():
+                    counters["dropped_before_clock"] += 1  # no time base yet (sim clock not started)
+                    continue
+                else:
+                    out = handlers[kind](value, ctx.now())
+                    counters["inputs_processed"] += 1
+                _publish(ctx, out, pub_setpoint, pub_command, pub_status, warn)
+                ctx.health.update(
+                    mode=core.mode,
+                    reason=core.reason,
+                    rejected_inputs=core.rejected_inputs,
+                    repeated_uwb=core.repeated_uwb,
+                    error_blocks=core.error_blocks,
+                    **counters,
+                )
+    finally:
+        ctx.stop.set()
+        thread.join(timeout=2.0)
+
+
+def _publish(ctx: ServiceContext, out: FollowerOutput, pub_setpoint, pub_command, pub_status, warn: RateLimitedLog) -> None:
+    for kind, text in out.notes:
+        if kind == "rejected":
+            warn.warn("rejected", "%s", text)
+        else:
+            ctx.log.info("%s", text)
+    if out.setpoint is not None:
+        pub_setpoint.put(out.setpoint)
+    for cmd in out.commands:
+        ctx.log.info("command %s (id %d)", cmd.action, cmd.id)
+        pub_command.put(cmd)
+    if out.status is not None:
+        pub_status.put(out.status)
