@@ -1,0 +1,77 @@
+"""`uwbf bench evaluate`: how many times faster than real time `uwbf evaluate` runs a scenario, and the
+per-step cost of the vehicle model and of the UWB sensor model. A benchmark, not a test: it prints numbers.
+
+    uwbf bench evaluate [--scenario paper-sim] [--repeat 3] [--steps 20000] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="uwbf bench evaluate", description=__doc__.splitlines()[0])
+    p.add_argument("--scenario", default="paper-sim")
+    p.add_argument("--repeat", type=int, default=3, help="evaluate runs (seeds 1..N); the median counts")
+    p.add_argument("--steps", type=int, default=20000, help="model steps timed per model")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(list(argv or []))
+    import numpy as np
+
+    from sim.evaluate import resolve, run_scenario
+    from sim.world import World, follower_config
+
+    sc = resolve(args.scenario)
+    runs = []
+    for seed in range(1, args.repeat + 1):
+        t0 = time.perf_counter()
+        run_scenario(sc, seed)
+        runs.append(time.perf_counter() - t0)
+    wall = statistics.median(runs)
+    speedup = sc.duration_s / wall
+
+    # per-step costs, on the scenario's own models, drone hovering 1.5 m behind the target
+    w = World(sc, 1, follower_cfg=follower_config(sc))
+    veh, sensor, tgt = w.vehicle, w.sensor, w.target
+    n = args.steps
+    t0 = time.perf_counter()
+    for k in range(n):
+        veh.step(k * w.dt_s, w.dt_s)
+    veh_us = (time.perf_counter() - t0) / n * 1e6
+    ant = np.array([0.0, 0.0, -2.0])
+    q = (1.0, 0.0, 0.0, 0.0)
+    t0 = time.perf_counter()
+    for k in range(n):
+        pos, _v, yaw = tgt.pose(k * 0.1)
+        sensor.measure(k * 0.1, k + 1, ant, q, np.array([1.5, 0.1 * np.sin(k * 0.01), 0.0]), yaw)
+    sens_us = (time.perf_counter() - t0) / n * 1e6
+    t0 = time.perf_counter()
+    for k in range(n):
+        veh.state_estimate(k * 0.01)
+    est_us = (time.perf_counter() - t0) / n * 1e6
+    result = {
+        "scenario": sc.name,
+        "sim_s": sc.duration_s,
+        "evaluate_wall_s": round(wall, 4),
+        "evaluate_speedup_x": round(speedup, 1),
+        "vehicle_step_us": round(veh_us, 2),
+        "vehicle_state_estimate_us": round(est_us, 2),
+        "sensor_measure_us": round(sens_us, 2),
+        "sensor_model": sensor.model,
+        "goal_speedup_x": 500,
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"evaluate {sc.name}: {sc.duration_s:.0f} s of sim in {wall:.3f} s wall (median of {args.repeat}) = {speedup:.0f}x real time (goal >= 500x)")
+        print(f"vehicle model step ({w.dt_s * 1000:.0f} ms): {veh_us:.1f} us; state_estimate: {est_us:.1f} us")
+        print(f"UWB sensor ({sensor.model}) measure: {sens_us:.1f} us per block")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,181 @@
+"""`uwbf sim-world`: the simulated world as a service, on the bus keys of the real drivers.
+
+Publishes uwb/measurement (10 Hz), vehicle/state, truth/vehicle, truth/target (50 Hz), vehicle/event and
+uwbf/@sim/clock (every 0.01 s step, 100 Hz of sim time); consumes vehicle/setpoint and vehicle/command
+(each command's result goes out as vehicle/event kind command_result with the command's id).
+
+Pacing: ``--speed K`` runs the world K times faster than real time (0: as fast as the lead allows); every
+other service runs on ``--clock sim``. So that the world never outruns them it keeps a *bounded lead*: once
+a follower is alive (its liveliness token), the world does not step beyond ``max_lead_s`` (0.15 s) past the
+stamp of the latest follower/status (the follower publishes one on every 10 Hz tick of sim time, so the
+bound must exceed 0.1 s). A bounded lead rather than a strict lockstep: the follower needs no extra
+protocol (it only follows the clock), messages keep flowing as on hardware, and the world waits only when
+the follower really lags (a slow host, a GC pause). If no status comes for ``lead_timeout_s`` of wall time
+while the token is held, the world goes on and warns (a hung follower must not freeze the simulation).
+With ``--wait-follower-s S`` the world holds t = 0 (publishing the clock) until a follower is alive, so the
+follower sees the scenario from its start. The world stops at the scenario's duration and publishes
+SimClock running = false.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from typing import Annotated
+
+import msgspec
+
+from schemas import SimClock
+from schemas.keys import SIM_CLOCK, alive_key
+from services.runtime import CommonSettings, ServiceContext, load_settings, run_service
+from sim.scenarios import ScenarioError
+
+NAME = "sim-world"
+
+
+class Settings(CommonSettings, kw_only=True):
+    """The simulated world (vehicle, target, UWB) of one scenario."""
+
+    scenario: Annotated[str, msgspec.Meta(description="scenario name or .toml path")] = "paper-sim"
+    seed: Annotated[int, msgspec.Meta(ge=0, description="random seed (default: the scenario's)")] | None = None
+    config: Annotated[str, msgspec.Meta(description="follower preset (antenna and tag heights); default: the scenario's")] | None = None
+    sensor: Annotated[str, msgspec.Meta(description="sensor model or TOML file; default: the scenario's")] | None = None
+    duration_s: Annotated[float, msgspec.Meta(gt=0, description="override the scenario's duration, s")] | None = None
+    speed: Annotated[float, msgspec.Meta(ge=0.0, le=10000.0, description="times faster than real time (0: unpaced, lead-bound)")] = 1.0
+    max_lead_s: Annotated[float, msgspec.Meta(gt=0.1, le=10.0, description="max sim time ahead of the latest follower/status, s")] = 0.15
+    lead_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0, description="wall time to wait for a lagging follower, s")] = 2.0
+    wait_follower_s: Annotated[float, msgspec.Meta(ge=0.0, le=600.0, description="hold t=0 until a follower is alive, up to this wall time, s")] = 0.0
+    state_rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=100.0, description="vehicle/state and truth rate, Hz of sim time")] = 50.0
+
+
+class FollowerWatch:
+    """Liveliness of the follower and the stamp of its latest status (thread-safe)."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+        self.alive = False
+        self.last_stamp: float | None = None
+
+    def on_token(self, sample) -> None:
+        import zenoh
+
+        with self.cond:
+            self.alive = sample.kind == zenoh.SampleKind.PUT
+            self.cond.notify_all()
+
+    def on_status(self, rec) -> None:
+        with self.cond:
+            if self.last_stamp is None or rec.msg.stamp > self.last_stamp:
+                self.last_stamp = rec.msg.stamp
+            self.cond.notify_all()
+
+    def wait_lead(self, t_next: float, max_lead_s: float, timeout_s: float, stop: threading.Event) -> bool:
+        """Blocks while a live follower's latest status is more than ``max_lead_s`` behind ``t_next``.
+        Returns False if it gave up after ``timeout_s`` of wall time (the follower lags or hangs)."""
+        deadline = time.monotonic() + timeout_s
+        with self.cond:
+            while self.alive and not stop.is_set():
+                if self.last_stamp is not None and t_next <= self.last_stamp + max_lead_s + 1e-9:
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self.cond.wait(min(remaining, 0.05))
+        return True
+
+
+def body(ctx: ServiceContext, sc) -> None:
+    from sim.world import World, follower_config
+
+    s: Settings = ctx.settings
+    fcfg = follower_config(sc)
+    world = World(sc, s.seed, state_period_s=1.0 / s.state_rate_hz, follower_cfg=fcfg)
+    bus = ctx.bus
+    p_clock = bus.publisher(SIM_CLOCK, SimClock)
+    p_uwb = bus.publisher("uwb/measurement")
+    p_state = bus.publisher("vehicle/state")
+    p_event = bus.publisher("vehicle/event")
+    p_tv = bus.publisher("truth/vehicle")
+    p_tt = bus.publisher("truth/target")
+    q_sp = bus.queue("vehicle/setpoint", maxlen=100)
+    q_cmd = bus.queue("vehicle/command", maxlen=100)
+    watch = FollowerWatch()
+    bus.subscribe("follower/status", watch.on_status)
+    live_sub = ctx.session.liveliness().declare_subscriber(alive_key(s.vehicle, "follower"), watch.on_token, history=True)
+    ctx.health.update({"scenario": sc.name, "seed": world.seed, "speed": s.speed})
+    speed = s.speed
+    try:
+        p_clock.put(SimClock(stamp=0.0, speed=speed, running=True))
+        if s.wait_follower_s > 0:
+            deadline = time.monotonic() + s.wait_follower_s
+            while not watch.alive and time.monotonic() < deadline and not ctx.stop.is_set():
+                p_clock.put(SimClock(stamp=0.0, speed=speed, running=True))
+                ctx.stop.wait(0.05)
+            if not watch.alive:
+                ctx.log.warning("no follower alive after %.1f s; starting anyway", s.wait_follower_s)
+        wall0 = time.monotonic()
+        sim0 = 0.0
+        lead_waits = 0
+        lead_gaveups = 0
+        while not ctx.stop.is_set() and not world.done:
+            for rec in q_cmd.drain():
+                for ev in world.command(rec.msg):
+                    p_event.put(ev)
+            for rec in q_sp.drain():
+                world.apply_setpoint(rec.msg)
+            t_next = world.t + world.dt_s
+            if speed > 0:
+                due = wall0 + (t_next - sim0) / speed
+                ahead = due - time.monotonic()
+                if ahead > 0.001:
+                    ctx.stop.wait(ahead)
+                elif ahead < -0.25:  # we fell behind (waited on the follower): re-anchor, do not rush
+                    wall0, sim0 = time.monotonic(), world.t
+            if watch.alive and not (watch.last_stamp is not None and t_next <= watch.last_stamp + s.max_lead_s):
+                lead_waits += 1
+                if not watch.wait_lead(t_next, s.max_lead_s, s.lead_timeout_s, ctx.stop):
+                    lead_gaveups += 1
+                    ctx.bus.warn.warn("lead", "follower status lags more than %.2f s of sim time for %.1f s of wall time; going on", s.max_lead_s, s.lead_timeout_s)
+            if ctx.stop.is_set():
+                break
+            out = world.step()
+            for ev in out.events:
+                p_event.put(ev)
+            if out.state is not None:
+                p_state.put(out.state)
+                p_tv.put(out.truth_vehicle)
+                p_tt.put(out.truth_target)
+            if out.uwb is not None:
+                p_uwb.put(out.uwb)
+            p_clock.put(SimClock(stamp=out.t, speed=speed, running=True))
+            if world.n % 100 == 0:
+                ctx.health.update({"t_s": round(world.t, 3), "lead_waits": lead_waits, "lead_gaveups": lead_gaveups})
+        if world.done:
+            for _ in range(5):
+                p_clock.put(SimClock(stamp=world.t, speed=speed, running=False))
+                time.sleep(0.02)
+            ctx.log.info("scenario %s ended at t = %.2f s (lead waits %d, gave up %d)", sc.name, world.t, lead_waits, lead_gaveups)
+    finally:
+        try:
+            live_sub.undeclare()
+        except Exception:
+            pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    settings, _ns = load_settings(Settings, NAME, argv)
+    from sim.evaluate import resolve
+
+    try:
+        sc = resolve(settings.scenario, config=settings.config, sensor=settings.sensor)
+        if settings.duration_s is not None:
+            sc = sc.with_overrides(duration_s=settings.duration_s)
+        from sim.world import World, follower_config
+
+        World(sc, settings.seed, follower_cfg=follower_config(sc))  # validates every table before any session opens
+    except (ScenarioError, ValueError) as exc:
+        print(f"uwbf {NAME}: setting `scenario`: {exc}", file=sys.stderr)
+        return 2
+
+    return run_service(NAME, settings, lambda ctx: body(ctx, sc))
