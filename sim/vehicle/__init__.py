@@ -1,0 +1,18 @@
+"""The simulated PX4 multicopter (pure numpy/Python): VehicleModel, VehicleParams, CommandOutcome.
+
+See docs/contracts.md ("Simulated world parts") and sim/vehicle/model.py.
+"""
+
+from sim.vehicle.bench import bench_steps_per_s
+from sim.vehicle.model import CommandOutcome, VehicleModel, quat_from_euler, wrap_pi
+from sim.vehicle.params import VehicleParams, default_px4_params
+
+__all__ = [
+    "CommandOutcome",
+    "VehicleModel",
+    "VehicleParams",
+    "bench_steps_per_s",
+    "default_px4_params",
+    "quat_from_euler",
+    "wrap_pi",
+]

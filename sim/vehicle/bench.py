@@ -1,0 +1,38 @@
+"""A tiny benchmark of the vehicle model (called by ``uwbf bench``; not a test)."""
+
+from __future__ import annotations
+
+import time
+
+
+def bench_steps_per_s(duration_s: float = 20.0, dt_s: float = 0.01, estimate: str = "mocap") -> float:
+    """Model steps per wall-clock second while flying: take-off, then 10 Hz velocity setpoints (vx, vy, z, yaw).
+
+    ``duration_s`` is simulated time; the figure counts step() calls plus the 10 Hz setpoints and the 50 Hz
+    state estimates a world would ask for.
+    """
+    import numpy as np
+
+    from schemas import VehicleSetpoint
+    from sim.vehicle.model import VehicleModel
+    from sim.vehicle.params import VehicleParams
+
+    veh = VehicleModel(VehicleParams(estimate=estimate), np.random.default_rng(1))
+    n = int(round(duration_s / dt_s))
+    sp_every = max(1, round(0.1 / dt_s))
+    st_every = max(1, round(0.02 / dt_s))
+    sps = [VehicleSetpoint(stamp=0.0, vx_m_s=0.5 * (k % 2), vy_m_s=0.0, z_m=-2.0, yaw_rad=0.3 * (k % 3)) for k in range(8)]
+    veh.apply_setpoint(0.0, sps[0])
+    t0 = time.perf_counter()
+    for i in range(n):
+        t = i * dt_s
+        if i % sp_every == 0:
+            veh.apply_setpoint(t, sps[(i // 300) % len(sps)])
+            if i == 20:
+                veh.command(t, "offboard")
+                veh.command(t, "arm")
+        if i % st_every == 0:
+            veh.state_estimate(t)
+        veh.step(t, dt_s)
+    wall = time.perf_counter() - t0
+    return n / wall if wall > 0 else float("inf")

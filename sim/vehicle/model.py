@@ -1,0 +1,834 @@
+"""VehicleModel: a PX4 multicopter in offboard as the follower sees it. Pure (time is an argument, no I/O).
+
+What it reproduces (numbers in shared/reference/px4-sih-response.md, rules in px4-mavlink.md):
+
+- arming rules (a setpoint stream above 2 Hz and an armable mode), PX4's modes with their HEARTBEAT values,
+  COMMAND_ACK codes (PX4 may answer twice) and status texts;
+- take-off by a z setpoint (spool-up, "Takeoff detected", lift-off, limited climb), landing (AUTO.LAND),
+  landing detection and auto-disarm (COM_DISARM_LAND), auto preflight disarm (COM_DISARM_PRFLT);
+- the offboard-loss failsafe after COM_OF_LOSS_T with the COM_OBL_RC_ACT action;
+- horizontal velocity: PX4's velocity PID (MPC_XY_VEL_*) against the airframe's linear drag, with a dead
+  time and a thrust-direction lag kept in the body frame (so a yaw step couples into the velocity);
+  position setpoints through MPC_XY_P with velocity feed-forward; tilt and acceleration limits;
+- z: vz_sp = MPC_Z_P (z_sp - z) clamped to MPC_Z_VEL_MAX_UP/DN, a delay and a first-order inner loop;
+- yaw: rate_sp = yaw_p wrap(yaw_sp - yaw) limited to MC_YAWRATE_MAX, a first-order rate loop, a dead time;
+- roll and pitch from the thrust direction (the UWB antenna tilts with the body), wind, battery drain;
+- the published estimate, graded "mocap" (mm white noise) or "gps" (a slow random walk, which the vehicle
+  also flies on, as PX4 controls on its estimate).
+
+Frames: world NED (x north, y east, z down; the ground is at the initial z), body FRD, yaw 0 north +
+clockwise. Units SI.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from schemas import TruthPose, VehicleEvent, VehicleSetpoint, VehicleState
+from sim.vehicle import modes as M
+from sim.vehicle.params import VehicleParams
+
+G_M_S2 = 9.80665
+TWO_PI = 2.0 * math.pi
+
+ARM_DENIED = "Arming denied: Resolve system health failures first"
+DISARM_DENIED = "Disarming denied: not landed"
+
+# MAV_RESULT
+ACK_ACCEPTED = 0
+ACK_TEMPORARILY_REJECTED = 1
+ACK_DENIED = 2
+ACK_UNSUPPORTED = 3
+ACK_FAILED = 4
+
+_RESULT_NAME = {0: "accepted", 1: "temporarily_rejected", 2: "denied", 3: "unsupported", 4: "failed", 5: "in_progress"}
+
+
+@dataclass
+class CommandOutcome:
+    """What PX4 answered: ``result`` (schemas CommandResult: the final answer), the STATUSTEXT ``reason`` if any,
+    and every COMMAND_ACK result code sent (MAV_RESULT; PX4 acks DO_SET_MODE twice)."""
+
+    result: str
+    reason: str = ""
+    acks: list[int] = field(default_factory=list)
+
+
+def wrap_pi(a: float) -> float:
+    """Angle wrapped into (-pi, pi]."""
+    a = math.fmod(a + math.pi, TWO_PI)
+    if a <= 0.0:
+        a += TWO_PI
+    return a - math.pi
+
+
+def quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of the ZYX (yaw, pitch, roll) rotation body FRD -> NED."""
+    cr, sr = math.cos(roll * 0.5), math.sin(roll * 0.5)
+    cp, sp = math.cos(pitch * 0.5), math.sin(pitch * 0.5)
+    cy, sy = math.cos(yaw * 0.5), math.sin(yaw * 0.5)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+# phases of the physical vehicle
+_GROUND = "ground"  # resting on the ground (armed or not)
+_AIR = "air"
+_CONTACT = "contact"  # touched down, the land detector has not decided yet
+_FALL = "fall"  # disarmed in the air
+
+
+class VehicleModel:
+    """The simulated PX4 multicopter (see the module docstring). ``rng`` drives the estimate noise and gusts."""
+
+    def __init__(self, params: VehicleParams | None = None, rng: np.random.Generator | None = None) -> None:
+        self.vehicle_params = params if params is not None else VehicleParams()
+        self.vehicle_params.check()
+        self.params: dict[str, float | int] = self.vehicle_params.px4  # PX4 parameters, live
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        p = self.vehicle_params
+        x0, y0, z0 = (float(v) for v in p.initial_position_ned_m)
+        self.ground_z_m = z0
+        # truth
+        self._x, self._y, self._z = x0, y0, z0
+        self._vx = self._vy = self._vz = 0.0
+        self._yaw = wrap_pi(float(p.initial_yaw_rad))
+        self._yaw_rate = 0.0
+        self._af = self._ar = 0.0  # thrust's horizontal acceleration in the yaw frame (forward, right), m/s^2
+        self._ax = self._ay = 0.0  # last true horizontal acceleration (D term), m/s^2
+        self._ix = self._iy = 0.0  # velocity integrals, m/s^2
+        self._phase = _GROUND
+        # commander
+        self.armed = False
+        self._user_mode = M.AUTO_LOITER  # the mode the user chose last
+        self._armable_mode = M.AUTO_LOITER  # the last user mode that allows arming (shown after a disarm)
+        self._nav = M.AUTO_LOITER  # the mode actually running (differs under a failsafe)
+        self._failsafe: str | None = None  # the failsafe mode while one is active
+        self._t_arm = 0.0
+        self._takeoff_req_t: float | None = None
+        self._in_air = False  # the land detector's view ("Takeoff detected" .. "Landing detected")
+        self._takeoff_climb = False
+        self._t_contact = 0.0
+        self._t_landed: float | None = None
+        self._hold = (x0, y0, z0, self._yaw)
+        self._armed_time_s = 0.0
+        # setpoints (active values after their dead time) and the queues before it
+        self._sp_xy: tuple | None = None  # (x, y, vx, vy), None entries not controlled
+        self._sp_z: tuple | None = None  # (z, vz)
+        self._sp_yaw: tuple | None = None  # (yaw, yaw_rate)
+        self._z_hold = z0
+        self._q_xy: deque = deque()
+        self._q_z: deque = deque()
+        self._q_yaw: deque = deque()
+        self._latest_sp: VehicleSetpoint | None = None
+        self._sp_times: deque = deque()
+        self._last_sp_t: float | None = None
+        self._ever_sp = False
+        self.rejected_setpoints = 0
+        self._last_refused_event_t = -1e9
+        # estimate: a bias the controller flies on (gps grade) + white noise on output
+        self._bias = [0.0, 0.0, 0.0, 0.0]  # x, y, z (m), yaw (rad)
+        self._bias_rate = [0.0, 0.0, 0.0, 0.0]  # m/s, rad/s
+        self._bias_t: float | None = None
+        self._gps = p.estimate == "gps"
+        self._gust = np.zeros(2)
+        self._gust_on = p.gust_sigma_m_s > 0.0
+        self._slow_t = 0.0  # time accumulated for the slow (20 Hz) updates
+        # dt-dependent constants
+        self._dt = -1.0
+        self._t = 0.0
+        self._events: list[VehicleEvent] = []
+        self._shown_mode = self.mode
+
+    # ------------------------------------------------------------------ read-only state
+    @property
+    def mode(self) -> str:
+        """The PX4 mode as the HEARTBEAT shows it (e.g. OFFBOARD, POSCTL, AUTO.LAND, AUTO.LOITER)."""
+        return self._nav
+
+    @property
+    def custom_mode(self) -> int:
+        return M.custom_mode_of(self._nav)
+
+    @property
+    def base_mode(self) -> int:
+        return M.base_mode_of(self._nav, self.armed, offboard_bare=not self._ever_sp)
+
+    @property
+    def system_status(self) -> int:
+        """HEARTBEAT system_status (MAV_STATE): 0 not ready, 3 standby, 4 active, 5 critical (failsafe)."""
+        if self.armed:
+            return M.MAV_STATE_CRITICAL if self._failsafe else M.MAV_STATE_ACTIVE
+        return M.MAV_STATE_STANDBY if self._can_arm(self._t) else M.MAV_STATE_UNINIT
+
+    @property
+    def landed_state(self) -> str:
+        """on_ground, in_air, landing (AUTO.LAND in the air), as EXTENDED_SYS_STATE reports it."""
+        if not self._in_air:
+            return "on_ground"
+        return "landing" if self._nav == M.AUTO_LAND else "in_air"
+
+    @property
+    def landed_state_code(self) -> int:
+        return M.LANDED_STATE_CODE[self.landed_state]
+
+    @property
+    def failsafe(self) -> bool:
+        return self._failsafe is not None
+
+    @property
+    def position_ned(self) -> np.ndarray:
+        return np.array((self._x, self._y, self._z))
+
+    @property
+    def velocity_ned(self) -> np.ndarray:
+        return np.array((self._vx, self._vy, self._vz))
+
+    @property
+    def yaw_rad(self) -> float:
+        return self._yaw
+
+    @property
+    def yaw_rate_rad_s(self) -> float:
+        return self._yaw_rate
+
+    @property
+    def roll_pitch_rad(self) -> tuple[float, float]:
+        """Roll and pitch (rad, FRD) that tilt the thrust onto the commanded horizontal acceleration."""
+        if self._phase != _AIR:
+            return 0.0, 0.0
+        af, ar = self._af, self._ar
+        pitch = -math.atan2(af, G_M_S2)
+        roll = math.atan2(ar, math.hypot(af, G_M_S2))
+        return roll, pitch
+
+    @property
+    def q(self) -> tuple[float, float, float, float]:
+        """Attitude quaternion (w, x, y, z), body FRD -> NED."""
+        roll, pitch = self.roll_pitch_rad
+        return quat_from_euler(roll, pitch, self._yaw)
+
+    @property
+    def battery_remaining_frac(self) -> float:
+        p = self.vehicle_params
+        return max(0.0, min(1.0, p.battery_start_frac - self._armed_time_s / p.battery_endurance_s))
+
+    @property
+    def battery_voltage_v(self) -> float:
+        p = self.vehicle_params
+        return p.battery_empty_v + (p.battery_full_v - p.battery_empty_v) * self.battery_remaining_frac
+
+    @property
+    def time_s(self) -> float:
+        """The time the model has been stepped to."""
+        return self._t
+
+    # ------------------------------------------------------------------ outputs
+    def drain_events(self) -> list[VehicleEvent]:
+        """Status texts, mode changes and failsafes since the last call (stamped when they happened)."""
+        ev, self._events = self._events, []
+        return ev
+
+    def truth(self, t: float) -> TruthPose:
+        return TruthPose(
+            stamp=max(0.0, float(t)),
+            x_m=self._x,
+            y_m=self._y,
+            z_m=self._z,
+            q=self.q,
+            yaw_rad=self._yaw,
+            vx_m_s=self._vx,
+            vy_m_s=self._vy,
+            vz_m_s=self._vz,
+            body="vehicle",
+        )
+
+    def state_estimate(self, t: float) -> VehicleState:
+        """What PX4 would publish at ``t``: the estimate of the chosen grade and the commander's status."""
+        p = self.vehicle_params
+        roll, pitch = self.roll_pitch_rad
+        n = self._rng.standard_normal(7)
+        if self._gps:
+            self._advance_bias(t)
+            b, br = self._bias, self._bias_rate
+            s = p.gps_jitter_m
+            x, y, z = self._x + b[0] + s * n[0], self._y + b[1] + s * n[1], self._z + b[2] + s * n[2]
+            vx, vy, vz = self._vx + br[0] + 0.01 * n[3], self._vy + br[1] + 0.01 * n[4], self._vz + br[2] + 0.01 * n[5]
+            yaw = wrap_pi(self._yaw + b[3] + 0.002 * n[6])
+        else:
+            s, sv = p.mocap_position_sigma_m, p.mocap_velocity_sigma_m_s
+            x, y, z = self._x + s * n[0], self._y + s * n[1], self._z + s * n[2]
+            vx, vy, vz = self._vx + sv * n[3], self._vy + sv * n[4], self._vz + sv * n[5]
+            yaw = wrap_pi(self._yaw + p.mocap_yaw_sigma_rad * n[6])
+        return VehicleState(
+            stamp=max(0.0, float(t)),
+            x_m=float(x),
+            y_m=float(y),
+            z_m=float(z),
+            vx_m_s=float(vx),
+            vy_m_s=float(vy),
+            vz_m_s=float(vz),
+            q=quat_from_euler(roll, pitch, yaw),
+            roll_rad=roll,
+            pitch_rad=pitch,
+            yaw_rad=yaw,
+            armed=self.armed,
+            flight_mode=self._nav,
+            landed_state=self.landed_state,  # type: ignore[arg-type]
+            battery_remaining_frac=self.battery_remaining_frac,
+            battery_voltage_v=self.battery_voltage_v,
+            position_valid=True,
+            link_ok=True,
+        )
+
+    # ------------------------------------------------------------------ inputs
+    def apply_setpoint(self, t: float, sp: VehicleSetpoint) -> None:
+        """A setpoint arriving at ``t`` (s): proof of life for offboard; its fields take effect after the dead
+        times (x/y position or velocity, z or vz, yaw or yaw rate; a None field is not controlled)."""
+        vals = (sp.x_m, sp.y_m, sp.z_m, sp.vx_m_s, sp.vy_m_s, sp.vz_m_s, sp.yaw_rad, sp.yaw_rate_rad_s)
+        bad = ""
+        if any(v is not None and not math.isfinite(v) for v in vals):
+            bad = "a field is not finite"
+        elif (sp.x_m is None) != (sp.y_m is None) or (sp.vx_m_s is None) != (sp.vy_m_s is None):
+            bad = "x/y (or vx/vy) must come as a pair"
+        elif all(v is None for v in vals):
+            bad = "the setpoint controls nothing"
+        if bad:
+            self.rejected_setpoints += 1
+            if t - self._last_refused_event_t >= 5.0:
+                self._last_refused_event_t = t
+                self._event(t, "setpoint_refused", f"setpoint refused ({self.rejected_setpoints} so far): {bad}", 4)
+            return
+        p = self.vehicle_params
+        self._latest_sp = sp
+        self._last_sp_t = t
+        self._ever_sp = True
+        times = self._sp_times
+        times.append(t)
+        while times and times[0] <= t - p.stream_window_s:
+            times.popleft()
+        self._q_xy.append((t + p.xy_delay_s, (sp.x_m, sp.y_m, sp.vx_m_s, sp.vy_m_s)))
+        self._q_z.append((t + p.z_delay_s, (sp.z_m, sp.vz_m_s)))
+        self._q_yaw.append((t + p.yaw_delay_s, (sp.yaw_rad, sp.yaw_rate_rad_s)))
+        # a fallback failsafe (Position/Altitude/Stabilized) clears as soon as the stream is back
+        if self._failsafe in (M.POSCTL, M.ALTCTL, M.STABILIZED) and self._user_mode == M.OFFBOARD:
+            self._failsafe = None
+            self._set_nav(t, M.OFFBOARD)
+
+    def command(self, t: float, action: str, force: bool = False) -> CommandOutcome:
+        """Executes a command at ``t``: "arm" "disarm" "offboard" "land" "hold". ``force`` skips the checks
+        (PX4's 21196), for a disarm in the air."""
+        if action == "arm":
+            out = self._cmd_arm(t, force)
+        elif action == "disarm":
+            out = self._cmd_disarm(t, force)
+        elif action == "offboard":
+            out = self._cmd_offboard(t)
+        elif action == "land":
+            out = self._cmd_land(t)
+        elif action == "hold":
+            out = self._cmd_hold(t)
+        else:
+            out = CommandOutcome("unsupported", f"unknown action {action!r}", [ACK_UNSUPPORTED])
+        self._check_mode(t)
+        return out
+
+    # ------------------------------------------------------------------ commands
+    def _stream_ok(self, t: float) -> bool:
+        """Setpoints above stream_min_rate_hz during the last stream_window_s, the last one not stale."""
+        p = self.vehicle_params
+        if self._last_sp_t is None or t - self._last_sp_t > float(self.params["COM_OF_LOSS_T"]):
+            return False
+        times = self._sp_times
+        lo = t - p.stream_window_s
+        n = sum(1 for s in times if lo < s <= t + 1e-9)
+        return n > p.stream_min_rate_hz * p.stream_window_s
+
+    def _offboard_available(self, t: float) -> bool:
+        return self._last_sp_t is not None and t - self._last_sp_t <= float(self.params["COM_OF_LOSS_T"])
+
+    def _can_arm(self, t: float) -> bool:
+        p = self.vehicle_params
+        if t < p.preflight_checks_s or self._phase != _GROUND:
+            return False
+        mode = self._nav
+        if mode == M.OFFBOARD:
+            return self._stream_ok(t)
+        if mode == M.AUTO_LOITER:
+            return p.has_global_position
+        return mode in (M.POSCTL, M.ALTCTL, M.STABILIZED)
+
+    def _cmd_arm(self, t: float, force: bool) -> CommandOutcome:
+        if self.armed:
+            return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+        if not (force and self._phase == _GROUND) and not self._can_arm(t):
+            self._status(t, ARM_DENIED, 2)
+            return CommandOutcome("temporarily_rejected", ARM_DENIED, [ACK_TEMPORARILY_REJECTED])
+        self.armed = True
+        self._t_arm = t
+        self._takeoff_req_t = None
+        self._t_landed = None
+        self._reset_loops()
+        self._status(t, "Armed by external command", 6)
+        return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+
+    def _cmd_disarm(self, t: float, force: bool) -> CommandOutcome:
+        if not self.armed:
+            return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+        if self._in_air and not force:
+            self._status(t, DISARM_DENIED, 4)
+            return CommandOutcome("temporarily_rejected", DISARM_DENIED, [ACK_TEMPORARILY_REJECTED])
+        self._disarm(t, "Disarmed by external command")
+        return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+
+    def _cmd_offboard(self, t: float) -> CommandOutcome:
+        if self.armed and not self._offboard_available(t):
+            # SIH: ACK 0 (mode intention taken), then ACK 1 (the mode cannot run)
+            return CommandOutcome("temporarily_rejected", "offboard setpoint stream not available", [ACK_ACCEPTED, ACK_TEMPORARILY_REJECTED])
+        self._user_mode = M.OFFBOARD
+        self._armable_mode = M.OFFBOARD
+        self._failsafe = None
+        self._set_nav(t, M.OFFBOARD)
+        return CommandOutcome("accepted", "", [ACK_ACCEPTED, ACK_ACCEPTED])
+
+    def _cmd_land(self, t: float) -> CommandOutcome:
+        self._user_mode = M.AUTO_LAND
+        self._failsafe = None
+        self._enter_land()
+        self._set_nav(t, M.AUTO_LAND)
+        return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+
+    def _cmd_hold(self, t: float) -> CommandOutcome:
+        if not self.vehicle_params.has_global_position:
+            reason = "Switching to Hold is currently not possible"
+            self._status(t, reason, 4)
+            return CommandOutcome("temporarily_rejected", reason, [ACK_TEMPORARILY_REJECTED])
+        self._user_mode = M.AUTO_LOITER
+        self._armable_mode = M.AUTO_LOITER
+        self._failsafe = None
+        self._enter_hold()
+        self._set_nav(t, M.AUTO_LOITER)
+        return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+
+    # ------------------------------------------------------------------ commander helpers
+    def _event(self, t: float, kind: str, text: str, severity: int | None = None) -> None:
+        self._events.append(VehicleEvent(stamp=max(0.0, float(t)), kind=kind, text=text[:256], severity=severity))  # type: ignore[arg-type]
+
+    def _status(self, t: float, text: str, severity: int) -> None:
+        self._event(t, "status_text", text, severity)
+
+    def _set_nav(self, t: float, mode: str) -> None:
+        self._nav = mode
+        self._check_mode(t)
+
+    def _check_mode(self, t: float) -> None:
+        if self._nav != self._shown_mode:
+            self._shown_mode = self._nav
+            self._event(t, "mode_change", self._nav, 6)
+
+    def _est_xyz_yaw(self) -> tuple[float, float, float, float]:
+        b = self._bias
+        return self._x + b[0], self._y + b[1], self._z + b[2], self._yaw + b[3]
+
+    def _enter_hold(self) -> None:
+        x, y, z, yaw = self._est_xyz_yaw()
+        self._hold = (x, y, z, yaw)
+
+    def _enter_land(self) -> None:
+        x, y, z, yaw = self._est_xyz_yaw()
+        self._hold = (x, y, z, yaw)
+
+    def _reset_loops(self) -> None:
+        self._ix = self._iy = 0.0
+        self._af = self._ar = 0.0
+        self._ax = self._ay = 0.0
+        self._vz_ring = [0.0] * len(getattr(self, "_vz_ring", [0.0]))
+
+    def _disarm(self, t: float, text: str) -> None:
+        self.armed = False
+        self._status(t, text, 6)
+        self._failsafe = None
+        self._takeoff_req_t = None
+        self._takeoff_climb = False
+        self._user_mode = self._armable_mode
+        self._set_nav(t, self._armable_mode)
+        if self._phase in (_AIR, _CONTACT):
+            self._phase = _FALL if self._z < self.ground_z_m - 1e-3 else _GROUND
+        if self._phase == _GROUND:
+            self._in_air = False
+            self._vx = self._vy = self._vz = 0.0
+            self._yaw_rate = 0.0
+        self._reset_loops()
+
+    def _start_failsafe(self, t: float) -> None:
+        act = int(self.params.get("COM_OBL_RC_ACT", 0))
+        target = M.OFFBOARD_LOSS_ACTION.get(act, M.POSCTL)
+        self._status(t, "Failsafe activated", 2)
+        self._event(t, "failsafe", f"offboard signal lost (COM_OBL_RC_ACT {act}): {target}", 2)
+        if target in ("TERMINATION", "DISARM"):
+            self._failsafe = None
+            self._disarm(t, "Disarmed by failsafe" if target == "DISARM" else "Flight termination active")
+            return
+        if target == M.AUTO_LOITER and not self.vehicle_params.has_global_position:
+            target = M.AUTO_LAND
+        self._failsafe = target
+        if target == M.AUTO_LAND:
+            self._enter_land()
+        elif target in (M.AUTO_LOITER, M.AUTO_RTL):
+            self._enter_hold()
+        self._set_nav(t, target)
+
+    def _climb_requested(self) -> bool:
+        if self._nav != M.OFFBOARD:
+            return False
+        sp = self._latest_sp
+        if sp is None:
+            return False
+        if sp.z_m is not None:
+            return sp.z_m < self.ground_z_m - self.vehicle_params.takeoff_min_height_m
+        return sp.vz_m_s is not None and sp.vz_m_s < -0.2
+
+    # ------------------------------------------------------------------ stepping
+    def _set_dt(self, dt: float) -> None:
+        p = self.vehicle_params
+        self._dt = dt
+        self._a_att = 1.0 - math.exp(-dt / p.attitude_tau_s)
+        self._a_zu = 1.0 - math.exp(-dt / p.z_tau_up_s)
+        self._a_zd = 1.0 - math.exp(-dt / p.z_tau_down_s)
+        self._a_yaw = 1.0 - math.exp(-dt / p.yaw_rate_tau_s)
+        n = max(1, int(round(p.z_delay_s / dt)))
+        self._vz_ring = [0.0] * n
+        self._vz_i = 0
+
+    def step(self, t: float, dt: float) -> None:
+        """Advances the vehicle from ``t`` to ``t + dt`` (s)."""
+        if not (dt > 0.0) or not math.isfinite(dt) or not math.isfinite(t):
+            self.rejected_setpoints += 0  # nothing to do; a bad step is ignored
+            return
+        if dt != self._dt:
+            self._set_dt(dt)
+        tn = t + dt
+        self._supervise(tn)
+        if self.armed:
+            self._armed_time_s += dt
+        self._slow_t += dt
+        if self._slow_t >= 0.05:
+            self._slow_update(tn, self._slow_t)
+            self._slow_t = 0.0
+        ph = self._phase
+        if ph == _AIR:
+            self._step_air(tn, dt)
+        elif ph == _FALL:
+            self._step_fall(dt)
+        elif ph == _CONTACT:
+            self._step_contact(tn, dt)
+        self._t = tn
+
+    def _pop_due(self, tn: float) -> None:
+        q = self._q_xy
+        while q and q[0][0] <= tn:
+            self._sp_xy = q.popleft()[1]
+        q = self._q_z
+        while q and q[0][0] <= tn:
+            v = q.popleft()[1]
+            if v[0] is None and v[1] is None and (self._sp_z is None or self._sp_z[0] is not None or self._sp_z[1] is not None):
+                self._z_hold = self._z + self._bias[2]
+            self._sp_z = v
+        q = self._q_yaw
+        while q and q[0][0] <= tn:
+            self._sp_yaw = q.popleft()[1]
+
+    def _supervise(self, tn: float) -> None:
+        """The commander: failsafe, take-off and landing detection, auto-disarm."""
+        px = self.params
+        if self._q_xy or self._q_z or self._q_yaw:
+            self._pop_due(tn)
+        if not self.armed:
+            return
+        # offboard loss
+        if self._nav == M.OFFBOARD and self._failsafe is None:
+            last = self._last_sp_t
+            if last is None or tn - last > float(px["COM_OF_LOSS_T"]) + self.vehicle_params.failsafe_latency_s:
+                self._start_failsafe(tn)
+                if not self.armed:
+                    return
+        p = self.vehicle_params
+        if self._phase == _GROUND:
+            spool = float(px.get("COM_SPOOLUP_TIME", 1.0))
+            if tn - self._t_arm >= spool and self._climb_requested():
+                if self._takeoff_req_t is None:
+                    self._takeoff_req_t = tn
+                tr = self._takeoff_req_t
+                if not self._in_air and tn >= tr + (p.takeoff_detect_after_arm_s - spool):
+                    self._in_air = True
+                    self._status(tn, "Takeoff detected", 6)
+                if tn >= tr + (p.liftoff_after_arm_s - spool):
+                    self._phase = _AIR
+                    self._in_air = True
+                    self._takeoff_climb = True
+                    self._reset_loops()
+            elif not self._in_air:
+                self._takeoff_req_t = None
+            if self._in_air and self._phase == _GROUND and not self._climb_requested():
+                # asked to go back down before lift-off: the land detector says landed again
+                self._in_air = False
+                self._takeoff_req_t = None
+            prflt = float(px.get("COM_DISARM_PRFLT", 10.0))
+            if not self._in_air and self._t_landed is None and prflt > 0 and tn - self._t_arm >= prflt:
+                self._disarm(tn, "Disarmed by auto preflight disarming")
+                return
+            if self._t_landed is not None and not self._in_air:
+                dl = float(px.get("COM_DISARM_LAND", 2.0))
+                if dl > 0 and tn - self._t_landed >= dl:
+                    self._disarm(tn, "Disarmed by landing")
+                    return
+                if self._climb_requested() and self._takeoff_req_t is None:
+                    self._t_landed = None
+        elif self._phase == _CONTACT:
+            if tn - self._t_contact >= p.land_detect_s:
+                self._phase = _GROUND
+                self._in_air = False
+                self._t_landed = tn
+                self._takeoff_req_t = None
+                self._status(tn, "Landing detected", 6)
+        # the RTL stand-in: fly home at the current height, then land
+        if self._nav == M.AUTO_RTL and self._phase == _AIR:
+            x0, y0, _ = self.vehicle_params.initial_position_ned_m
+            if math.hypot(self._x - x0, self._y - y0) < 0.3:
+                self._failsafe = M.AUTO_LAND if self._failsafe else None
+                self._enter_land()
+                self._set_nav(tn, M.AUTO_LAND)
+
+    def _slow_update(self, tn: float, h: float) -> None:
+        """20 Hz: the gps-grade bias the controller flies on, and the gusts."""
+        if self._gps:
+            self._advance_bias(tn)
+        if self._gust_on:
+            p = self.vehicle_params
+            phi = math.exp(-h / p.gust_tau_s)
+            self._gust = self._gust * phi + p.gust_sigma_m_s * math.sqrt(1.0 - phi * phi) * self._rng.standard_normal(2)
+
+    def _advance_bias(self, t: float) -> None:
+        """The gps-grade estimate error: a leaky integral of a Gauss-Markov rate (x, y, z, yaw), advanced to t."""
+        if self._bias_t is None:
+            self._bias_t = t
+            return
+        h_total = t - self._bias_t
+        if h_total <= 0.0:
+            return
+        p = self.vehicle_params
+        sig = np.array((*p.gps_position_sigma_m, p.gps_yaw_sigma_rad))
+        tw, tr = p.gps_walk_tau_s, p.gps_rate_tau_s
+        # stationary std of the leaky integral b' = r - b/tw of r (GM, tau tr, std sr): sr * tw * sqrt(tr/(tw+tr))
+        sr = sig / (tw * math.sqrt(tr / (tw + tr)))
+        b, r = np.array(self._bias), np.array(self._bias_rate)
+        while h_total > 1e-12:
+            h = min(h_total, 0.05)
+            phi = math.exp(-h / tr)
+            r = r * phi + sr * math.sqrt(1.0 - phi * phi) * self._rng.standard_normal(4)
+            b = b + (r - b / tw) * h
+            h_total -= h
+        self._bias, self._bias_rate = [float(v) for v in b], [float(v) for v in r]
+        self._bias_t = t
+
+    def _step_fall(self, dt: float) -> None:
+        c = self.vehicle_params.drag_per_s
+        wx, wy = self._wind()
+        self._vx += -c * (self._vx - wx) * dt
+        self._vy += -c * (self._vy - wy) * dt
+        self._vz += G_M_S2 * dt
+        self._x += self._vx * dt
+        self._y += self._vy * dt
+        self._z += self._vz * dt
+        self._yaw = wrap_pi(self._yaw + self._yaw_rate * dt)
+        if self._z >= self.ground_z_m:
+            self._z = self.ground_z_m
+            self._vx = self._vy = self._vz = 0.0
+            self._yaw_rate = 0.0
+            self._phase = _GROUND
+            self._in_air = False
+
+    def _step_contact(self, tn: float, dt: float) -> None:
+        """On the ground after a touchdown: lift off again only if the setpoint asks to climb."""
+        vz_sp = self._vz_setpoint(tn)
+        if vz_sp < -0.2:
+            self._phase = _AIR
+            self._step_air(tn, dt)
+
+    def _wind(self) -> tuple[float, float]:
+        w = self.vehicle_params.wind_ned_m_s
+        if self._gust_on:
+            return w[0] + float(self._gust[0]), w[1] + float(self._gust[1])
+        return w[0], w[1]
+
+    def _vz_setpoint(self, tn: float) -> float:
+        """The vertical velocity setpoint (m/s, down +) of the running mode, before the delay and the limits."""
+        px = self.params
+        nav = self._nav
+        b = self._bias
+        z_est = self._z + b[2]
+        if nav == M.OFFBOARD:
+            spz = self._sp_z
+            if spz is None or (spz[0] is None and spz[1] is None):
+                return float(px["MPC_Z_P"]) * (self._z_hold - z_est)
+            z_sp, vz_ff = spz
+            if z_sp is None:
+                return vz_ff
+            return float(px["MPC_Z_P"]) * (z_sp - z_est) + (vz_ff or 0.0)
+        if nav == M.AUTO_LAND:
+            p = self.vehicle_params
+            height = self.ground_z_m - z_est
+            return p.land_crawl_m_s if height < p.land_crawl_height_m else float(px["MPC_LAND_SPEED"])
+        if nav in (M.POSCTL, M.ALTCTL, M.STABILIZED):
+            return self.vehicle_params.posctl_descent_m_s
+        # AUTO.LOITER, AUTO.RTL
+        return float(px["MPC_Z_P"]) * (self._hold[2] - z_est)
+
+    def _step_air(self, tn: float, dt: float) -> None:
+        p = self.vehicle_params
+        px = self.params
+        nav = self._nav
+        b = self._bias
+        x_est, y_est = self._x + b[0], self._y + b[1]
+        vx, vy = self._vx, self._vy
+        yaw_est = self._yaw + b[3]
+        br = self._bias_rate
+        vx_est, vy_est = vx + br[0], vy + br[1]
+
+        # ---- horizontal velocity setpoint (NED)
+        vsx = vsy = 0.0
+        controlled = True
+        if nav == M.OFFBOARD:
+            s = self._sp_xy
+            if s is None or (s[0] is None and s[2] is None):
+                vsx = vsy = 0.0
+            elif s[0] is not None:
+                kp = float(px["MPC_XY_P"])
+                vsx = kp * (s[0] - x_est) + (s[2] or 0.0)
+                vsy = kp * (s[1] - y_est) + (s[3] or 0.0)
+            else:
+                vsx, vsy = s[2], s[3]
+        elif nav in (M.AUTO_LOITER, M.AUTO_LAND):
+            kp = float(px["MPC_XY_P"])
+            vsx = kp * (self._hold[0] - x_est)
+            vsy = kp * (self._hold[1] - y_est)
+        elif nav == M.AUTO_RTL:
+            x0, y0, _ = p.initial_position_ned_m
+            kp = float(px["MPC_XY_P"])
+            vsx, vsy = kp * (x0 - x_est), kp * (y0 - y_est)
+            sp = math.hypot(vsx, vsy)
+            if sp > 2.0:
+                vsx, vsy = vsx * 2.0 / sp, vsy * 2.0 / sp
+        elif nav in (M.ALTCTL, M.STABILIZED):
+            controlled = False
+        vmax = float(px["MPC_XY_VEL_MAX"])
+        sp_norm = math.hypot(vsx, vsy)
+        if sp_norm > vmax:
+            vsx, vsy = vsx * vmax / sp_norm, vsy * vmax / sp_norm
+
+        # ---- velocity PID -> acceleration setpoint (NED)
+        if controlled:
+            kp, ki, kd = float(px["MPC_XY_VEL_P_ACC"]), float(px["MPC_XY_VEL_I_ACC"]), float(px["MPC_XY_VEL_D_ACC"])
+            ex, ey = vsx - vx_est, vsy - vy_est
+            imax = p.xy_integral_max_m_s2
+            ix = self._ix + ki * ex * dt
+            iy = self._iy + ki * ey * dt
+            if ix > imax:
+                ix = imax
+            elif ix < -imax:
+                ix = -imax
+            if iy > imax:
+                iy = imax
+            elif iy < -imax:
+                iy = -imax
+            self._ix, self._iy = ix, iy
+            asx = kp * ex + ix - kd * self._ax
+            asy = kp * ey + iy - kd * self._ay
+        else:
+            asx = asy = 0.0
+        amax = min(p.max_horizontal_accel_m_s2, G_M_S2 * math.tan(math.radians(float(px["MPC_TILTMAX_AIR"]))))
+        an = math.hypot(asx, asy)
+        if an > amax:
+            asx, asy = asx * amax / an, asy * amax / an
+
+        # ---- thrust direction lag in the yaw frame (forward, right)
+        cy, sy = math.cos(yaw_est), math.sin(yaw_est)
+        a = self._a_att
+        af = self._af + (cy * asx + sy * asy - self._af) * a
+        ar = self._ar + (-sy * asx + cy * asy - self._ar) * a
+        self._af, self._ar = af, ar
+        cyt, syt = math.cos(self._yaw), math.sin(self._yaw)
+        thx = cyt * af - syt * ar
+        thy = syt * af + cyt * ar
+
+        # ---- horizontal physics: thrust against linear drag relative to the air
+        c = p.drag_per_s
+        wx, wy = self._wind() if (self._gust_on or p.wind_ned_m_s[0] or p.wind_ned_m_s[1]) else (0.0, 0.0)
+        ax = thx - c * (vx - wx)
+        ay = thy - c * (vy - wy)
+        self._ax, self._ay = ax, ay
+        self._vx = vx + ax * dt
+        self._vy = vy + ay * dt
+        self._x += (vx + 0.5 * ax * dt) * dt
+        self._y += (vy + 0.5 * ay * dt) * dt
+
+        # ---- vertical: P on z -> vz_sp clamped -> delay -> first order
+        vz_sp = self._vz_setpoint(tn)
+        up_max = float(px["MPC_Z_VEL_MAX_UP"])
+        if self._takeoff_climb:
+            up_max = min(up_max, p.takeoff_climb_m_s)
+            spz = self._sp_z
+            z_sp = spz[0] if spz is not None else None
+            if nav != M.OFFBOARD or z_sp is None or abs(z_sp - (self._z + b[2])) < 0.1:
+                self._takeoff_climb = False
+        dn_max = float(px["MPC_Z_VEL_MAX_DN"])
+        if vz_sp < -up_max:
+            vz_sp = -up_max
+        elif vz_sp > dn_max:
+            vz_sp = dn_max
+        ring = self._vz_ring
+        i = self._vz_i
+        vz_cmd = ring[i]
+        ring[i] = vz_sp
+        self._vz_i = i + 1 if i + 1 < len(ring) else 0
+        vz = self._vz
+        vz += (vz_cmd - vz) * (self._a_zu if vz_cmd < vz else self._a_zd)
+        self._vz = vz
+        self._z += vz * dt
+
+        # ---- yaw
+        spy = self._sp_yaw if nav == M.OFFBOARD else None
+        rmax = math.radians(float(px["MC_YAWRATE_MAX"]))
+        if spy is not None and spy[0] is not None:
+            rate_sp = p.yaw_p_per_s * wrap_pi(spy[0] - yaw_est)
+        elif spy is not None and spy[1] is not None:
+            rate_sp = spy[1]
+        elif nav in (M.AUTO_LOITER, M.AUTO_LAND, M.AUTO_RTL):
+            rate_sp = p.yaw_p_per_s * wrap_pi(self._hold[3] - yaw_est)
+        else:
+            rate_sp = 0.0
+        if rate_sp > rmax:
+            rate_sp = rmax
+        elif rate_sp < -rmax:
+            rate_sp = -rmax
+        yr = self._yaw_rate + (rate_sp - self._yaw_rate) * self._a_yaw
+        self._yaw_rate = yr
+        self._yaw = wrap_pi(self._yaw + yr * dt)
+
+        # ---- ground contact
+        if self._z >= self.ground_z_m and self._vz > 0.0:
+            self._z = self.ground_z_m
+            self._vx = self._vy = self._vz = 0.0
+            self._yaw_rate = 0.0
+            self._af = self._ar = 0.0
+            self._phase = _CONTACT
+            self._t_contact = tn
+            self._takeoff_climb = False

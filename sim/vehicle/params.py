@@ -1,0 +1,171 @@
+"""VehicleParams: every timing, gain and limit of the simulated PX4 multicopter, with units in the names.
+
+Defaults reproduce the PX4 SIH quadrotor measured in shared/reference/px4-sih-response.md (main of Aug 2025,
+default parameters). PX4's own parameter values live in ``px4`` (a dict, as PX4 names them); the model reads
+them when it decides (COM_OF_LOSS_T, COM_OBL_RC_ACT, COM_DISARM_LAND, COM_DISARM_PRFLT, MPC_*), so a
+PARAM_SET into ``VehicleModel.params`` takes effect at once.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+ESTIMATE_GRADES = ("mocap", "gps")
+
+
+def default_px4_params() -> dict[str, float | int]:
+    """PX4 defaults that the model uses (names as in PX4)."""
+    return {
+        "COM_OF_LOSS_T": 1.0,  # s without a setpoint -> offboard lost
+        "COM_OBL_RC_ACT": 0,  # 0 Position, 1 Altitude, 2 Stabilized, 3 Return, 4 Land, 5 Hold, 6 Terminate, 7 Disarm
+        "COM_DISARM_LAND": 2.0,  # s after landing detected -> auto-disarm (<= 0: never)
+        "COM_DISARM_PRFLT": 10.0,  # s armed on the ground without a take-off -> auto-disarm (<= 0: never)
+        "COM_SPOOLUP_TIME": 1.0,  # s motor spool-up after arming
+        "MPC_XY_P": 0.95,  # 1/s position gain
+        "MPC_XY_VEL_P_ACC": 1.8,  # (m/s^2)/(m/s)
+        "MPC_XY_VEL_I_ACC": 0.4,  # (m/s^2)/m
+        "MPC_XY_VEL_D_ACC": 0.2,  # (m/s^2)/(m/s^2)
+        "MPC_XY_VEL_MAX": 12.0,  # m/s
+        "MPC_Z_P": 1.0,  # 1/s
+        "MPC_Z_VEL_MAX_UP": 3.0,  # m/s
+        "MPC_Z_VEL_MAX_DN": 1.5,  # m/s
+        "MPC_TILTMAX_AIR": 45.0,  # deg
+        "MPC_TKO_SPEED": 1.5,  # m/s (PX4's take-off speed; the measured climb is set by takeoff_climb_m_s)
+        "MPC_LAND_SPEED": 0.7,  # m/s
+        "MPC_LAND_CRWL": 0.3,  # m/s
+        "MC_YAWRATE_MAX": 200.0,  # deg/s
+        "EKF2_EV_CTRL": 15,  # vision: horizontal pos, vertical pos, velocity, yaw
+        "EKF2_HGT_REF": 3,  # 3 vision (1 GPS, 0 baro)
+    }
+
+
+@dataclass
+class VehicleParams:
+    """The simulated vehicle's parameters. Frames: world NED, body FRD. Units in the names."""
+
+    # --- PX4 parameters (the model reads them live) ---
+    px4: dict[str, float | int] = field(default_factory=default_px4_params)
+
+    # --- initial state ---
+    initial_position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)  # ground (take-off point) below it
+    initial_yaw_rad: float = 0.0
+    preflight_checks_s: float = 0.0  # arming is denied before this time (SIH: ~3 s after boot)
+    has_global_position: bool = True  # AUTO.LOITER (Hold) needs one
+
+    # --- horizontal: PX4 velocity PID (gains in px4) against linear drag, attitude lag, dead time ---
+    xy_delay_s: float = 0.12  # setpoint-to-response dead time (estimator + transport)
+    attitude_tau_s: float = 0.1  # thrust-direction (tilt) first-order lag, in the body frame
+    drag_per_s: float = 1.0  # linear drag of the SIH airframe, (m/s^2)/(m/s)
+    xy_integral_max_m_s2: float = 5.0  # anti-windup bound of the velocity integral
+    max_horizontal_accel_m_s2: float = 9.81  # also bounded by the tilt limit g tan(MPC_TILTMAX_AIR)
+
+    # --- vertical: vz_sp = MPC_Z_P (z_sp - z), clamped; inner first order + delay ---
+    z_delay_s: float = 0.15
+    z_tau_up_s: float = 0.25  # inner lag while climbing (vz_sp < 0)
+    z_tau_down_s: float = 0.25  # inner lag while descending
+
+    # --- yaw: rate_sp = yaw_p wrap(yaw_sp - yaw), limited; rate follows with a first-order lag ---
+    yaw_delay_s: float = 0.1
+    yaw_p_per_s: float = 3.0  # (rad/s)/rad
+    yaw_rate_tau_s: float = 0.333  # gives damping ~0.5, natural frequency ~3 rad/s
+    # the rate limit is px4["MC_YAWRATE_MAX"]
+
+    # --- take-off (offboard, z setpoint above the ground) ---
+    takeoff_detect_after_arm_s: float = 1.9  # "Takeoff detected", landed_state in_air
+    liftoff_after_arm_s: float = 3.1  # the vehicle leaves the ground
+    takeoff_climb_m_s: float = 0.6  # upward speed limit during the take-off climb
+    takeoff_min_height_m: float = 0.1  # a z setpoint at least this far above the ground asks for a take-off
+
+    # --- landing (AUTO.LAND) and ground contact ---
+    land_crawl_height_m: float = 0.6  # below this height AUTO.LAND descends at land_crawl_m_s
+    land_crawl_m_s: float = 0.2
+    land_detect_s: float = 4.5  # ground contact -> "Landing detected"
+    posctl_descent_m_s: float = 0.75  # POSCTL without RC (throttle stick low): descends at this rate
+    failsafe_latency_s: float = 0.05  # after COM_OF_LOSS_T until "Failsafe activated"
+
+    # --- offboard stream (proof of life) ---
+    stream_min_rate_hz: float = 2.0  # arming needs setpoints above this rate ...
+    stream_window_s: float = 1.0  # ... during this window
+
+    # --- estimate published on vehicle/state ---
+    estimate: str = "mocap"  # "mocap" (mm white noise) | "gps" (slow random walk)
+    mocap_position_sigma_m: float = 0.001
+    mocap_velocity_sigma_m_s: float = 0.005
+    mocap_yaw_sigma_rad: float = 0.002
+    gps_position_sigma_m: tuple[float, float, float] = (0.13, 0.16, 0.18)  # stationary std of the walk (x, y, z)
+    gps_yaw_sigma_rad: float = math.radians(4.4)
+    gps_walk_tau_s: float = 12.0  # correlation time of the walk
+    gps_rate_tau_s: float = 2.0  # correlation time of its rate (keeps sample jitter at mm)
+    gps_jitter_m: float = 0.002  # white sample-to-sample noise
+
+    # --- wind: a disturbance the velocity loop rejects (NED, m/s) ---
+    wind_ned_m_s: tuple[float, float] = (0.0, 0.0)
+    gust_sigma_m_s: float = 0.0
+    gust_tau_s: float = 3.0
+
+    # --- battery: linear drain while armed ---
+    battery_start_frac: float = 1.0
+    battery_endurance_s: float = 3600.0  # armed time from full to empty
+    battery_full_v: float = 16.8
+    battery_empty_v: float = 13.2
+
+    def __post_init__(self) -> None:
+        self.check()
+
+    def check(self) -> None:
+        """Raises ValueError naming the first bad setting."""
+        if self.estimate not in ESTIMATE_GRADES:
+            raise ValueError(f"vehicle.estimate: {self.estimate!r} is not one of {', '.join(ESTIMATE_GRADES)}")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or f.name in ("px4", "estimate"):
+                continue
+            vals = v if isinstance(v, tuple) else (v,)
+            for x in vals:
+                if not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+                    raise ValueError(f"vehicle.{f.name}: {v!r} is not a finite number")
+            if f.name.endswith(("_s", "_m_s", "_per_s", "_hz", "_sigma_m", "_sigma_rad", "_m_s2", "_m", "_v")) and not (
+                f.name.startswith(("initial_", "wind_"))
+            ):
+                if any(float(x) < 0 for x in vals):
+                    raise ValueError(f"vehicle.{f.name}: {v!r} must not be negative")
+        for name in ("attitude_tau_s", "z_tau_up_s", "z_tau_down_s", "yaw_rate_tau_s", "gps_walk_tau_s", "gps_rate_tau_s",
+                     "gust_tau_s", "battery_endurance_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"vehicle.{name}: must be > 0")
+        if not 0.0 <= self.battery_start_frac <= 1.0:
+            raise ValueError("vehicle.battery_start_frac: must be within 0..1")
+        if len(self.initial_position_ned_m) != 3:
+            raise ValueError("vehicle.initial_position_ned_m: needs 3 values (north, east, down)")
+        if len(self.wind_ned_m_s) != 2:
+            raise ValueError("vehicle.wind_ned_m_s: needs 2 values (north, east)")
+        if len(self.gps_position_sigma_m) != 3:
+            raise ValueError("vehicle.gps_position_sigma_m: needs 3 values (x, y, z)")
+        for k, v in self.px4.items():
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(float(v)):
+                raise ValueError(f"vehicle.{k}: {v!r} is not a finite number")
+
+    @classmethod
+    def from_cfg(cls, cfg: dict[str, Any] | None) -> "VehicleParams":
+        """From a scenario's [vehicle] table: field names, PX4 parameter names (upper case, into ``px4``), and an
+        optional [vehicle.px4] sub-table. Unknown keys raise ValueError naming the key."""
+        cfg = dict(cfg or {})
+        px4 = default_px4_params()
+        sub = cfg.pop("px4", None) or {}
+        if not isinstance(sub, dict):
+            raise ValueError("vehicle.px4: must be a table of PX4 parameters")
+        names = {f.name: f for f in fields(cls)}
+        kw: dict[str, Any] = {}
+        for k, v in list(cfg.items()) + [(k, v) for k, v in sub.items()]:
+            if k.isupper():
+                px4[k] = v
+            elif k == "wind_ned_m_s" and isinstance(v, (list, tuple)):
+                vals = tuple(float(x) for x in v)
+                kw[k] = vals[:2] if len(vals) == 3 else vals
+            elif k in names and k != "px4":
+                kw[k] = tuple(v) if isinstance(v, list) else v
+            else:
+                raise ValueError(f"vehicle.{k}: unknown vehicle setting")
+        return cls(px4=px4, **kw)
