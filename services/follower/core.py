@@ -96,6 +96,7 @@ class FollowerCore:
         self._offboard_seen = False
         self._armed_seen = False
         self._battery_landed = False
+        self._took_off = False
         self._hover_cause = ""  # uwb | vehicle | geofence
         self._land_at: float | None = None
         self._home_xy: tuple[float, float] | None = None
@@ -175,10 +176,11 @@ class FollowerCore:
             return self._out
         if self.mode == "takeoff" and msg.armed and abs(-msg.z_m - c.flight_height_m) <= c.takeoff_tolerance_m:
             self.controller.reset()
+            self._took_off = True
             self._goto("follow", f"take-off height {-msg.z_m:.2f} m reached")
         if self.mode in ("takeoff", "follow", "hover", "hold") and self._streaming and self._home_xy is not None:
             if not (self.mode == "hover" and self._hover_cause == "geofence"):
-                floor = None if self.mode == "takeoff" else c.geofence_floor_m
+                floor = c.geofence_floor_m if self._took_off else None  # no floor before the take-off is done
                 why = geofence_violation(msg.x_m, msg.y_m, msg.z_m, self._home_xy, c.geofence_radius_m, floor, c.geofence_ceiling_m)
                 if why is not None:
                     self._hover("geofence", why + f"; landing in {c.geofence_hover_s:g} s", now)
@@ -342,6 +344,7 @@ class FollowerCore:
         self._battery_landed = False
         self._offboard_seen = False
         self._armed_seen = False
+        self._took_off = False
         self._land_at = None
         if self._home_xy is None or not v.armed:
             self._home_xy = (v.x_m, v.y_m)
@@ -411,7 +414,10 @@ class FollowerCore:
         self._attempts.pop("land", None)
         self.controller.reset()
         v = self.vehicle
-        if v is None or (not v.armed and v.landed_state != "in_air"):
+        flying = v is not None and (v.armed or v.landed_state == "in_air")
+        # after the arm was accepted the state may not show it yet: a follower flying the vehicle lands it
+        flying = flying or (v is not None and self._streaming and self.mode in ("takeoff", "follow", "hover", "hold"))
+        if not flying:
             self._pending = None
             self._stop_streaming()
             self._goto("done", reason + "; on the ground, nothing to land")
