@@ -1,0 +1,69 @@
+"""FollowerConfig presets, overrides and validation; the controller registry."""
+
+from __future__ import annotations
+
+import pytest
+
+from services.follower.config import FollowerConfig, load_preset
+from services.follower.controllers import CONTROLLERS, make_controller
+from services.follower.controllers.paper import PaperController
+
+
+def test_paper_sim_preset():
+    c = load_preset("paper-sim")
+    assert (c.following_distance_m, c.flight_height_m, c.kp, c.kd, c.ki) == (1.5, 2.0, 1.5, 0.3, 0.6)
+    assert (c.tag_height_m, c.antenna_height_m, c.integral_latch_m, c.heading_every_n, c.takeoff_tolerance_m) == (0.0, 0.0, None, 1, 0.05)
+    assert c.name == "paper-sim" and (c.hover_after_s, c.land_after_s) == (0.5, 3.0)
+
+
+def test_paper_real_preset():
+    c = load_preset("paper-real")
+    assert (c.following_distance_m, c.flight_height_m, c.kp, c.kd, c.ki) == (1.2, 0.4, 2.5, 0.4, 2.0)
+    assert (c.tag_height_m, c.antenna_height_m, c.integral_latch_m, c.heading_every_n, c.takeoff_tolerance_m) == (0.45, 0.24, 0.05, 3, 0.1)
+
+
+def test_overrides_convert_and_validate():
+    c = load_preset("paper-real").with_overrides({"kp": "2.0", "integral_latch_m": "null", "aoa_sign": -1})
+    assert c.kp == 2.0 and c.integral_latch_m is None and c.aoa_sign == -1
+    assert load_preset("paper-real").kp == 2.5  # the preset is unchanged
+
+
+@pytest.mark.parametrize(
+    "overrides,field",
+    [
+        ({"kp": "fast"}, "kp"),
+        ({"kp": -1.0}, "kp"),
+        ({"aoa_sign": 2}, "aoa_sign"),
+        ({"heading_every_n": 0}, "heading_every_n"),
+        ({"nonsense_m": 1.0}, "nonsense_m"),
+        ({"flight_height_m": 50.0}, "flight_height_m"),  # above the ceiling
+        ({"land_after_s": 0.2}, "land_after_s"),  # shorter than hover_after_s
+    ],
+)
+def test_bad_overrides_name_the_field(overrides, field):
+    with pytest.raises(ValueError, match=f"`{field}`"):
+        load_preset("paper-sim").with_overrides(overrides)
+
+
+def test_load_by_path_and_unknown_name(tmp_path):
+    p = tmp_path / "mine.toml"
+    p.write_text('following_distance_m = 2.5\nflight_height_m = 1.0\n')
+    c = load_preset(str(p))
+    assert c.name == "mine" and c.following_distance_m == 2.5 and c.kp == FollowerConfig().kp
+    with pytest.raises(ValueError, match="paper-real, paper-sim"):
+        load_preset("no-such-preset")
+    p.write_text("kp = [")
+    with pytest.raises(ValueError, match="not valid TOML"):
+        load_preset(str(p))
+
+
+def test_direct_construction_checks_cross_fields():
+    with pytest.raises(ValueError, match="min_distance_m"):
+        FollowerConfig(min_distance_m=2.0, following_distance_m=1.5)
+
+
+def test_controller_registry():
+    assert isinstance(make_controller("paper", load_preset("paper-sim")), PaperController)
+    assert CONTROLLERS["uwbf"] == "services.follower.controllers.uwbf:UwbfController"
+    with pytest.raises(ValueError, match="unknown controller 'pid'"):
+        make_controller("pid", load_preset("paper-sim"))
