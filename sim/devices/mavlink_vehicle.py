@@ -14,6 +14,7 @@ own; ``run_emulator_thread`` is a small wall-clock runner for tests and tools.
 
 from __future__ import annotations
 
+import collections
 import logging
 import math
 import os
@@ -102,6 +103,7 @@ class MavlinkVehicleEmulator:
         self.commands: list[tuple[float, int, list[int]]] = []  # (t, command, acks sent)
         self.setpoints = 0
         self.bad_setpoints = 0
+        self.setpoint_log: collections.deque = collections.deque(maxlen=5000)  # (t, type_mask, x, y, z, vx, vy, vz, yaw, yaw_rate)
         self.vision_count = 0
         self.last_vision = None
         self.sent_texts: list[tuple[int, str]] = []
@@ -193,6 +195,7 @@ class MavlinkVehicleEmulator:
             self.last_vision = msg
 
     def on_setpoint(self, msg, t: float) -> None:
+        self.setpoint_log.append((t, msg.type_mask, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.yaw, msg.yaw_rate))
         if msg.coordinate_frame != MAV_FRAME_LOCAL_NED:
             self.bad_setpoints += 1
             return

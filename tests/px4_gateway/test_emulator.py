@@ -1,0 +1,165 @@
+"""The MAVLink vehicle emulator over real UDP, checked with a plain pymavlink peer (no gateway)."""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+
+import pytest
+
+from services.px4_gateway.modes import decode_custom_mode
+from services.px4_gateway.params import pack_int
+from sim.devices.mavlink_vehicle import DEFAULT_HOME, run_emulator_thread
+from tests.px4_gateway.mavpeer import Peer, SetpointStream, make_vehicle
+
+ML = __import__("pymavlink.mavutil", fromlist=["mavlink"]).mavlink
+
+
+@pytest.fixture
+def rig():
+    peer = Peer()
+    veh = make_vehicle()
+    th = run_emulator_thread(veh, f"udpout:127.0.0.1:{peer.port}", home=(47.0, 8.0, 400.0))
+    peer.wait(lambda m: m.get_type() == "HEARTBEAT", 3.0, "first heartbeat")  # the peer learns the vehicle's address
+    yield peer, veh, th
+    th.stop()
+    peer.close()
+
+
+def test_heartbeat_and_default_streams(rig):
+    peer, veh, th = rig
+    msgs = peer.pump(1.2)
+    kinds = {}
+    for m in msgs:
+        kinds[m.get_type()] = kinds.get(m.get_type(), 0) + 1
+    hb = next(m for m in msgs if m.get_type() == "HEARTBEAT")
+    assert (hb.autopilot, hb.type) == (12, 2)
+    assert decode_custom_mode(hb.custom_mode) == "AUTO.LOITER" and hb.base_mode & 128 == 0
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+    # PX4's default rates on the API link (loose bounds: a shared machine)
+    assert kinds["ATTITUDE"] >= 60 and kinds["LOCAL_POSITION_NED"] >= 20 and kinds["ODOMETRY"] >= 20
+    assert kinds["ATTITUDE_QUATERNION"] >= 30 and kinds["GLOBAL_POSITION_INT"] >= 30
+    assert 3 <= kinds["EXTENDED_SYS_STATE"] <= 9 and 3 <= kinds["SYS_STATUS"] <= 9
+    ext = next(m for m in msgs if m.get_type() == "EXTENDED_SYS_STATE")
+    assert ext.landed_state == 1  # on ground
+    gpi = next(m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT")
+    assert gpi.lat == pytest.approx(47.0e7, abs=2) and gpi.lon == pytest.approx(8.0e7, abs=2)
+    assert gpi.alt == pytest.approx(400_000, abs=5) and abs(gpi.relative_alt) < 5
+    home = next(m for m in msgs if m.get_type() == "HOME_POSITION")
+    assert (home.latitude, home.longitude, home.altitude) == (470000000, 80000000, 400000)
+    sysst = next(m for m in msgs if m.get_type() == "SYS_STATUS")
+    assert sysst.battery_remaining == 100 and sysst.voltage_battery > 10000
+
+
+def test_statustext_only_after_gcs_heartbeat_and_arm_denied(rig):
+    peer, veh, th = rig
+    peer.pump(0.3)
+    peer.command(ML.MAV_CMD_DO_SET_MODE, 1, 6)  # OFFBOARD, disarmed, no stream: ACK 0 twice
+    assert peer.acks(ML.MAV_CMD_DO_SET_MODE) == [0, 0]
+    peer.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert peer.acks(ML.MAV_CMD_COMPONENT_ARM_DISARM) == [1]
+    assert not [m for m in peer.log if m.get_type() == "STATUSTEXT"]  # no GCS heartbeat yet: no texts
+    peer.gcs_heartbeat()
+    peer.pump(0.1)
+    peer.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert peer.acks(ML.MAV_CMD_COMPONENT_ARM_DISARM, settle_s=0.3) == [1]
+    texts = [m for m in peer.log if m.get_type() == "STATUSTEXT"]
+    # the 51-character reason arrives in two chunks with one id, as PX4 sends it
+    assert [t.text for t in texts[:2]] == ["Arming denied: Resolve system health failures firs", "t"]
+    assert texts[0].severity == 2 and texts[0].id == texts[1].id != 0 and [t.chunk_seq for t in texts[:2]] == [0, 1]
+
+
+def test_offboard_arm_with_stream_and_double_ack_when_stream_lost(rig):
+    peer, veh, th = rig
+    peer.gcs_heartbeat()
+    stream = SetpointStream(peer)
+    peer.pump(1.5)
+    peer.command(ML.MAV_CMD_DO_SET_MODE, 1, 6)
+    assert peer.acks(ML.MAV_CMD_DO_SET_MODE)[-1] == 0
+    peer.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert peer.acks(ML.MAV_CMD_COMPONENT_ARM_DISARM) == [0]
+    hb = peer.wait(lambda m: m.get_type() == "HEARTBEAT" and m.base_mode & 128, 2.0, "armed heartbeat")
+    assert decode_custom_mode(hb.custom_mode) == "OFFBOARD"
+    assert any(m.get_type() == "STATUSTEXT" and m.text == "Armed by external command" for m in peer.log)
+    assert th.emu.setpoint_log[-1][1] == 0x9E3
+    last = stream.stop()
+    # stream stopped: PX4's offboard-loss failsafe (COM_OBL_RC_ACT 0 -> POSCTL) about 1 s later
+    txt = peer.wait(lambda m: m.get_type() == "STATUSTEXT" and m.text == "Failsafe activated", 4.0, "failsafe text")
+    assert 0.9 <= time.monotonic() - last <= 1.6
+    hb = peer.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == "POSCTL", 2.0, "POSCTL")
+    assert hb.system_status == 5 and txt.severity == 2
+    peer.command(ML.MAV_CMD_DO_SET_MODE, 1, 6)  # armed, stream off: ACK 0 then ACK 1
+    assert peer.acks(ML.MAV_CMD_DO_SET_MODE) == [0, 1]
+
+
+def test_parameter_protocol_byte_packed(rig):
+    peer, veh, th = rig
+    peer.mav.param_request_list_send(1, 1)
+    got = {}
+    end_count = None
+    for m in peer.pump(0.8):
+        if m.get_type() == "PARAM_VALUE":
+            got[m.param_id] = m
+            end_count = m.param_count
+    assert end_count == len(veh.params) == len(got)
+    assert sorted(m.param_index for m in got.values()) == list(range(end_count))
+    m = got["COM_OBL_RC_ACT"]
+    assert m.param_type == 6 and struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 0
+    assert got["COM_OF_LOSS_T"].param_type == 9 and got["COM_OF_LOSS_T"].param_value == pytest.approx(1.0)
+    assert struct.unpack("<i", struct.pack("<f", got["EKF2_EV_CTRL"].param_value))[0] == 15
+    peer.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", pack_int(4), 6)
+    m = peer.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT", 2.0)
+    assert m.param_value == pack_int(4) and m.param_type == 6
+    with th.lock:
+        assert veh.params["COM_OBL_RC_ACT"] == 4 and isinstance(veh.params["COM_OBL_RC_ACT"], int)
+    peer.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 0.5, 9)
+    peer.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T" and m.param_value == 0.5, 2.0)
+    peer.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
+    assert not [m for m in peer.pump(0.3) if m.get_type() == "PARAM_VALUE" and m.param_id == "NO_SUCH_PARAM"]
+
+
+def test_message_interval_request_message_and_version(rig):
+    peer, veh, th = rig
+    peer.command(ML.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 100_000)  # LOCAL_POSITION_NED at 10 Hz
+    assert peer.acks(ML.MAV_CMD_SET_MESSAGE_INTERVAL) == [0]
+    peer.command(ML.MAV_CMD_SET_MESSAGE_INTERVAL, 30, -1)  # ATTITUDE off
+    assert peer.acks(ML.MAV_CMD_SET_MESSAGE_INTERVAL) == [0]
+    msgs = peer.pump(1.0)
+    n_lpn = sum(1 for m in msgs if m.get_type() == "LOCAL_POSITION_NED")
+    assert 7 <= n_lpn <= 13
+    assert sum(1 for m in msgs if m.get_type() == "ATTITUDE") <= 2
+    peer.command(ML.MAV_CMD_REQUEST_MESSAGE, 148)
+    av = peer.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION", 2.0)
+    assert av.capabilities & ML.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    assert av.capabilities & ML.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    assert av.flight_sw_version >> 24 == 1
+    peer.command(ML.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
+    peer.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION", 2.0)
+    peer.command(31000)  # a command PX4 does not know: still acked, unsupported
+    assert peer.acks(31000) == [3]
+
+
+def test_takeoff_then_land_by_commands():
+    veh = make_vehicle(COM_DISARM_LAND=0.5, land_detect_s=1.0, takeoff_climb_m_s=1.5)
+    peer = Peer()
+    th = run_emulator_thread(veh, f"udpout:127.0.0.1:{peer.port}", home=DEFAULT_HOME)
+    try:
+        peer.wait(lambda m: m.get_type() == "HEARTBEAT", 3.0, "first heartbeat")
+        peer.command(ML.MAV_CMD_NAV_TAKEOFF)  # disarmed: refused
+        assert peer.acks(ML.MAV_CMD_NAV_TAKEOFF) == [1]
+        peer.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1)  # Hold with a global position: armable
+        assert peer.acks(ML.MAV_CMD_COMPONENT_ARM_DISARM) == [0]
+        peer.command(ML.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), DEFAULT_HOME[2] + 1.0)
+        assert peer.acks(ML.MAV_CMD_NAV_TAKEOFF) == [0]
+        peer.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == "AUTO.TAKEOFF", 2.0, "AUTO.TAKEOFF")
+        peer.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == "AUTO.LOITER", 12.0, "Hold after take-off")
+        lpn = peer.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED", 1.0)
+        assert lpn.z == pytest.approx(-1.0, abs=0.2)
+        peer.command(ML.MAV_CMD_NAV_LAND, *([math.nan] * 7))
+        assert peer.acks(ML.MAV_CMD_NAV_LAND) == [0]
+        peer.wait(lambda m: m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == 4, 3.0, "landing")
+        peer.wait(lambda m: m.get_type() == "HEARTBEAT" and not m.base_mode & 128, 15.0, "disarmed after landing")
+    finally:
+        th.stop()
+        peer.close()
