@@ -136,7 +136,8 @@ def draw_all(tr: Traces, spec: MetricSpec, out_dir: str | Path, title: str = "")
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
     t0 = follow_start(tr)
     if len(tr.st_t) and len(tr.tt_t):
-        true_xy = _interp(tr.st_t, tr.tt_t, tr.tt_pos)[:, :2]
+        age = np.where(np.isfinite(tr.st_meas_age_s), tr.st_meas_age_s, 0.0)
+        true_xy = _interp(tr.st_t - age, tr.tt_t, tr.tt_pos)[:, :2]
         err = tr.st_target_xy - true_xy
         sel = tr.st_t >= (t0 if t0 is not None else math.inf)
         for k, (ax, lab) in enumerate(zip(axes, ("x", "y"))):

@@ -4,6 +4,10 @@ The following phase runs from the first follower/status in mode ``follow`` to th
 world NED; angles + clockwise. Localization error is computed as the paper did (Sec. VII, its plotting
 script): the follower's own target estimate (status target_x/y, world) minus the true target at the same
 instant; the relative error does the same with both positions taken relative to the drone (estimate vs truth).
+"The same instant" is the instant of the UWB sample the estimate was made from (status stamp minus its
+measurement_age_s): the status is published on the follower's tick, up to 0.1 s after the sample, and
+judging a 0.1 s old estimate against the target's newer position would add the tick phase (which differs
+between the lockstep and the process runs) to the error: up to 0.14 m at walking speed.
 """
 
 from __future__ import annotations
@@ -151,7 +155,8 @@ def compute_metrics(tr: Traces, spec: MetricSpec) -> dict[str, Any]:
 
     # --- the follower's estimate against the truth (status samples in the following phase) ------------
     sel = tr.st_t >= t0
-    ts = tr.st_t[sel]
+    age = tr.st_meas_age_s[sel]
+    ts = tr.st_t[sel] - np.where(np.isfinite(age) & (age >= 0), age, 0.0)
     est = tr.st_target_xy[sel]
     true_t = _interp(ts, tr.tt_t, tr.tt_pos)[:, :2]
     err = est - true_t

@@ -33,6 +33,7 @@ class Traces:
     st_range_error_m: np.ndarray
     st_aoa_rad: np.ndarray
     st_theta_rad: np.ndarray
+    st_meas_age_s: np.ndarray  # now - stamp of the UWB sample the estimate came from (NaN: unknown)
     # truth/vehicle and truth/target
     tv_t: np.ndarray
     tv_pos: np.ndarray  # (n, 3) NED, m
@@ -104,6 +105,7 @@ class TraceRecorder:
             st_range_error_m=np.array([_f(m.range_error_m) for m in st], float),
             st_aoa_rad=np.array([_f(m.aoa_rad) for m in st], float),
             st_theta_rad=np.array([_f(m.theta_rad) for m in st], float),
+            st_meas_age_s=np.array([_f(m.measurement_age_s) for m in st], float),
             tv_t=np.array([m.stamp for m in tv], float),
             tv_pos=np.array([(m.x_m, m.y_m, m.z_m) for m in tv], float).reshape(-1, 3),
             tv_yaw=np.array([m.yaw_rad for m in tv], float),
