@@ -64,6 +64,9 @@ class TrackerParams:
     init_pos_sigma_m: float = 0.5
     init_vel_sigma_m_s: float = 1.0
     max_speed_m_s: float = 5.0  # velocity estimate clamped to this (m/s), guards a diverging filter
+    # what the angle is: "array" = the two-antenna baseline reading asin(cos(el) sin(az)) (real device);
+    # "planar" = the horizontal azimuth atan2(dy, dx) - yaw (the paper's simulated sensor)
+    aoa_geometry: str = "array"
 
     def validate(self) -> None:
         checks = {
@@ -74,6 +77,7 @@ class TrackerParams:
             "aoa_cone_rad": 0 < self.aoa_cone_rad <= math.pi / 2,
             "velocity_tau_s": self.velocity_tau_s is None or self.velocity_tau_s > 0,
             "reinit_after": self.reinit_after >= 1,
+            "aoa_geometry": self.aoa_geometry in ("array", "planar"),
         }
         for name, ok in checks.items():
             if not ok:
@@ -138,8 +142,16 @@ def array_angle_rad(target_xy: Sequence[float], tag_z_ned: float, frame: _Frame)
     return math.asin(max(-1.0, min(1.0, s)))
 
 
-def _angle_and_grad(p_xy: np.ndarray, tag_z: float, frame: _Frame) -> tuple[float, np.ndarray]:
+def _angle_and_grad(p_xy: np.ndarray, tag_z: float, frame: _Frame, geometry: str = "array") -> tuple[float, np.ndarray]:
+    """The angle the sensor reads for a target at p_xy (rad) and its gradient wrt p_xy (rad/m)."""
     d = np.array([p_xy[0], p_xy[1], tag_z]) - frame.antenna_ned
+    if geometry == "planar":
+        q = d[0] * d[0] + d[1] * d[1]
+        if q < 1e-12:
+            return 0.0, np.zeros(2)
+        yaw = math.atan2(frame.r_body_to_ned[1, 0], frame.r_body_to_ned[0, 0])
+        az = math.remainder(math.atan2(d[1], d[0]) - yaw, 2.0 * math.pi)
+        return az, np.array([-d[1], d[0]]) / q
     n = float(np.linalg.norm(d))
     if n < 1e-6:
         return 0.0, np.zeros(2)
@@ -257,7 +269,7 @@ class TargetTracker:
         pr = self.params
         dz = self.tag_z_ned - frame.antenna_ned[2]
         planar = math.sqrt(max(range_m**2 - dz**2, 0.01))
-        el = math.atan2(abs(dz), planar)
+        el = math.atan2(abs(dz), planar) if self.params.aoa_geometry == "array" else 0.0
         s = max(-1.0, min(1.0, math.sin(aoa_rad) / max(math.cos(el), 1e-3)))
         az = math.asin(s)
         # level approximation for the start: bearing = yaw + azimuth
@@ -331,7 +343,7 @@ class TargetTracker:
         total = 0.0
         for j, frame in enumerate(self._frames):
             i = 0 if j == 0 else self._ip + 2 * (j - 1)
-            a, g = _angle_and_grad(self.x[i : i + 2], self.tag_z_ned, frame)
+            a, g = _angle_and_grad(self.x[i : i + 2], self.tag_z_ned, frame, self.params.aoa_geometry)
             total += a
             h[i : i + 2] += g / n
         total += float(np.sum(self.x[self._iw : self._iw + n]))
@@ -340,6 +352,8 @@ class TargetTracker:
 
     def _apply(self, z: np.ndarray, hx: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float) -> float | None:
         y = z - hx
+        if len(y) == 2:
+            y[1] = math.remainder(float(y[1]), 2.0 * math.pi)
         S = H @ self.P @ H.T + R
         try:
             Si = np.linalg.inv(S)

@@ -1,0 +1,193 @@
+"""The `uwbf` control law: the target tracker, a stand-off point behind the target, feed-forward + PID.
+
+World = local NED, body FRD, rad, m, m/s. Pure (no I/O, no clock: ``now`` is an argument).
+
+Each UWB sample updates the tracker (services.follower.tracker) with the vehicle's pose; each sample and each
+10 Hz tick between samples then commands, from the tracker's prediction at ``now``:
+
+* stand-off point  p_sp = p_t + D u,  u = unit vector from the target to the drone (line of sight);
+* velocity         v = v_t (feed-forward) + Kp e + Ki int(e) + Kd (v_t - v_drone),  e = p_sp - p_drone;
+* yaw              toward the predicted target (bearing atan2 of p_t - p_drone);
+* limits           |v| <= max_speed_m_s, |dv/dt| <= max_accel, no approach inside min_distance_m.
+
+Why the line of sight and not "behind the target's velocity": on the line of sight the stand-off point
+moves continuously with the target, the drone never has to fly around the target at a turn or a reversal
+(the paper's serpentine reverses every 10 m), and AoA stays near zero by construction (the paper's policy:
+planar distance D at AoA 0). Behind-the-velocity points jump by up to 2 D when the target turns, and
+the drone would cross the target's path. The feed-forward removes the lag a pure PID has on a moving
+target, so the integral is only needed for small biases: it integrates only while the command is not
+saturated and its contribution is clamped (anti-windup), and it is reset on a direction change of the
+target larger than 90 deg (the paper's integral made the drone stop at turns).
+
+Loss of measurements: between samples the tracker predicts (covariance grows) and the law keeps
+following the prediction; the core hovers after ``hover_after_s`` and lands after ``land_after_s`` (the
+uwbf presets give a longer predict phase: 1.5 s, then hover, land at 4 s).
+
+Tracker settings come from the FollowerConfig fields named ``tracker_<TrackerParams field>`` when the
+config has them (else the defaults below); tag and antenna heights, and ``calibration_file``, always
+come from the config.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields, replace
+
+import numpy as np
+
+from schemas.vehicle import VehicleState
+from services.follower.config import FollowerConfig
+from services.follower.controllers.base import ControlCommand, MountedMeasurement
+from services.follower.tracker import TargetTracker, TrackerParams
+
+# Defaults of the law's own constants (a FollowerConfig field of the same name overrides each).
+LAW_DEFAULTS = {
+    "max_accel_m_s2": 3.0,  # limit on the change of the commanded velocity, m/s^2
+    "integral_limit_m_s": 0.3,  # |Ki * integral| at most this, m/s
+    "max_dt_s": 0.5,
+    "yaw_deadband_rad": math.radians(3.0),  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
+}
+# Tracker defaults for the follower: white angle noise (gaussian sensor or a device set to PAVRG 1).
+TRACKER_DEFAULTS = TrackerParams(
+    accel_psd_m2_s3=0.3,
+    range_sigma_m=0.03,
+    aoa_sigma_rad=math.radians(3.0),
+    average_n=1,
+    aoa_cone_rad=math.radians(60.0),
+)
+
+
+def _tracker_params(config: FollowerConfig) -> TrackerParams:
+    over = {}
+    for f in fields(TrackerParams):
+        v = getattr(config, "tracker_" + f.name, None)
+        if v is not None:
+            over[f.name] = v
+    if over.get("aoa_sigma_rad") is None and getattr(config, "tracker_aoa_sigma_deg", None) is not None:
+        over["aoa_sigma_rad"] = math.radians(float(config.tracker_aoa_sigma_deg))
+    p = replace(TRACKER_DEFAULTS, **over)
+    return replace(p, tag_height_m=config.tag_height_m, antenna_height_m=config.antenna_height_m, ground_z_m=0.0)
+
+
+def _load_calibration(path: str | None):
+    if not path:
+        return None
+    from services.uwb_driver.calibration import Calibration
+
+    return Calibration.load(path)  # CalibrationError (a ValueError) names the file
+
+
+class UwbfController:
+    """Tracker-based follower law (see the module docstring)."""
+
+    name = "uwbf"
+
+    def __init__(self, config: FollowerConfig) -> None:
+        self.config = config
+        self.law = {k: float(getattr(config, k, None) or v) for k, v in LAW_DEFAULTS.items()}
+        self.tracker = TargetTracker(_tracker_params(config), _load_calibration(config.calibration_file))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forgets the integral and the command history; the tracker keeps its estimate (it is still valid
+        after a hover) unless it was never initialized."""
+        self._integral = np.zeros(2)
+        self._v_prev: np.ndarray | None = None
+        self._t_prev: float | None = None
+        self._target_dir: np.ndarray | None = None
+
+    def on_measurement(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> ControlCommand | None:
+        self.tracker.update(
+            m.stamp, m.range_m, m.aoa_rad, (vehicle.x_m, vehicle.y_m, vehicle.z_m), vehicle.yaw_rad, vehicle.roll_rad, vehicle.pitch_rad
+        )
+        cmd = self._command(vehicle, now)
+        if cmd is not None:
+            cmd.status["aoa_rad"] = m.aoa_rad
+        return cmd
+
+    def on_tick(self, vehicle: VehicleState, now: float) -> ControlCommand | None:
+        return self._command(vehicle, now)
+
+    # --------------------------------------------------------------------------------------------------
+    def _command(self, vehicle: VehicleState, now: float) -> ControlCommand | None:
+        est = self.tracker.estimate(now)
+        if est is None:
+            return None
+        c = self.config
+        p_t, v_t, cov = est
+        p_d = np.array([vehicle.x_m, vehicle.y_m])
+        v_d = np.array([vehicle.vx_m_s, vehicle.vy_m_s])
+        rel = p_d - p_t
+        dist = float(np.hypot(rel[0], rel[1]))
+        if dist > 1e-3:
+            u = rel / dist
+        else:
+            u = -np.array([math.cos(vehicle.yaw_rad), math.sin(vehicle.yaw_rad)])
+        p_sp = p_t + c.following_distance_m * u
+        e = p_sp - p_d
+        dt = c.nominal_dt_s if self._t_prev is None else min(max(now - self._t_prev, 0.0), self.law["max_dt_s"])
+
+        # a target turning by more than 90 deg: the old integral belongs to the old direction
+        speed_t = float(np.hypot(v_t[0], v_t[1]))
+        if speed_t > 0.3:
+            d_now = v_t / speed_t
+            if self._target_dir is not None and float(d_now @ self._target_dir) < 0.0:
+                self._integral[:] = 0.0
+            self._target_dir = d_now
+
+        # feed-forward weighted by how sure the tracker is of the target's velocity (Wiener-style gain):
+        # a velocity estimate within its own noise is not fed forward (it would excite the yaw/estimate loop)
+        pv = float(cov[2, 2] + cov[3, 3])
+        k_ff = speed_t**2 / (speed_t**2 + pv) if speed_t > 0 else 0.0
+        v_ff = k_ff * v_t
+        v_pd = c.kp * e + c.kd * (v_t - v_d)
+        v_i = c.ki * self._integral
+        v = v_ff + v_pd + v_i
+        saturated = float(np.hypot(v[0], v[1])) > c.max_speed_m_s
+        if not saturated and dt > 0:
+            self._integral += e * dt
+            lim = self.law["integral_limit_m_s"]
+            iv = c.ki * self._integral
+            n = float(np.hypot(iv[0], iv[1]))
+            if n > lim and c.ki > 0:
+                self._integral *= lim / n
+            v = v_ff + v_pd + c.ki * self._integral
+
+        # the bubble: inside min_distance no velocity component toward the target
+        if dist < c.min_distance_m:
+            toward = -u
+            a = float(v @ toward)
+            if a > 0:
+                v = v - a * toward
+        # speed, then acceleration limit
+        s = float(np.hypot(v[0], v[1]))
+        if s > c.max_speed_m_s:
+            v = v * (c.max_speed_m_s / s)
+        if self._v_prev is not None and dt > 0:
+            dv = v - self._v_prev
+            lim = self.law["max_accel_m_s2"] * dt
+            n = float(np.hypot(dv[0], dv[1]))
+            if n > lim:
+                v = self._v_prev + dv * (lim / n)
+        self._v_prev = v.copy()
+        self._t_prev = now
+
+        bearing = math.atan2(-rel[1], -rel[0]) if dist > 0.2 else vehicle.yaw_rad
+        # a dead band on the heading: small bearing errors are left to the next sample (damps the loop
+        # heading -> measurement timing -> estimate -> heading)
+        if abs(math.remainder(bearing - vehicle.yaw_rad, 2 * math.pi)) < self.law["yaw_deadband_rad"]:
+            bearing = vehicle.yaw_rad
+        status = {
+            "planar_range_m": dist,
+            "range_error_m": dist - c.following_distance_m,
+            "theta_rad": bearing,
+            "target_x_m": float(p_t[0]),
+            "target_y_m": float(p_t[1]),
+            "target_cov_m2": (float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])),
+            "target_vx_m_s": float(v_t[0]),
+            "target_vy_m_s": float(v_t[1]),
+            "speed_cmd_m_s": float(np.hypot(v[0], v[1])),
+            "integral_m_s": float(np.hypot(*(c.ki * self._integral))),
+            "z_cmd_m": -c.flight_height_m,
+        }
+        return ControlCommand(vx_m_s=float(v[0]), vy_m_s=float(v[1]), z_m=-c.flight_height_m, yaw_rad=bearing, status=status)
