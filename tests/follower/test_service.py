@@ -1,0 +1,150 @@
+"""`uwbf follower` as a process over real Zenoh: lockstep on the simulation clock against a scripted vehicle and
+UWB publisher; what it publishes must equal what a FollowerCore computes for the same inputs in the same order."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import time
+
+from schemas.follower import FollowerStatus
+from schemas.keys import SIM_CLOCK
+from schemas.sim import SimClock
+from schemas.uwb import UwbMeasurement
+from schemas.vehicle import VehicleCommand, VehicleEvent, VehicleSetpoint, VehicleState
+from services.follower.config import load_preset
+from services.follower.core import FollowerCore
+from services.runtime.service import health_key
+
+from tests.conftest import wait_for
+
+PERIOD_S = 1.0 / 10.0  # the service's tick period (tick_hz 10): the same float arithmetic as ctx.periodic
+
+
+def _health(zsession) -> dict:
+    for reply in zsession.get(health_key("uav1", "follower"), timeout=1.0):
+        try:
+            return json.loads(reply.ok.payload.to_bytes())
+        except Exception:
+            pass
+    return {}
+
+
+def _next_status(queue, stamp: float, timeout_s: float = 10.0) -> FollowerStatus:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        rec = queue.get(timeout=0.2)
+        if rec is not None and rec.msg.stamp == stamp:
+            return rec.msg
+    raise AssertionError(f"no follower/status stamped {stamp}")
+
+
+def test_service_publishes_what_the_core_computes(procs, router, bus, zsession):
+    p = procs.uwbf("follower", "--connect", router, "--auto-start", "--clock", "sim", "--config", "paper-sim")
+    setpoints = bus.queue("vehicle/setpoint")
+    commands = bus.queue("vehicle/command")
+    statuses = bus.queue("follower/status")
+    pub_clock = bus.publisher(SIM_CLOCK)
+    pubs = {"uwb": bus.publisher("uwb/measurement"), "state": bus.publisher("vehicle/state"), "event": bus.publisher("vehicle/event")}
+
+    t = 100.0
+    log: list[tuple[str, object, float]] = []  # what the service was fed, in order, with its `now`
+
+    def first_tick() -> bool:
+        pub_clock.put(SimClock(stamp=t))
+        rec = statuses.get(timeout=0.3)
+        return rec is not None and rec.msg.stamp == t
+
+    wait_for(first_tick, timeout_s=20, what="the follower's first tick on the sim clock")
+    log.append(("tick", None, t))
+    processed = 0
+
+    def feed(kind: str, msg) -> None:
+        nonlocal processed
+        pubs[kind].put(msg)
+        log.append((kind, msg, t))
+        processed += 1
+        wait_for(lambda: _health(zsession).get("inputs_processed", -1) >= processed, timeout_s=10, what=f"{kind} processed")
+
+    z, armed, mode = 0.0, False, "POSCTL"
+    block = 0
+    pending: list[VehicleCommand] = []
+    seen_modes = set()
+    for k in range(75):
+        # the scripted flight controller answers last step's commands
+        for cmd in pending:
+            if cmd.action == "offboard":
+                mode = "OFFBOARD"
+            elif cmd.action == "arm":
+                armed = True
+            feed("event", VehicleEvent(stamp=t, kind="command_result", command_id=cmd.id, action=cmd.action, result="accepted"))
+        pending = []
+        if armed and mode == "OFFBOARD":
+            z = max(-2.0, z - 0.5)
+        feed("state", VehicleState(stamp=t, x_m=0.1 * k if k > 30 else 0.0, y_m=0.0, z_m=z, vx_m_s=0.0, vy_m_s=0.0, vz_m_s=0.0,
+                                   yaw_rad=0.02 * k, armed=armed, flight_mode=mode, landed_state="in_air" if z < -0.05 else "on_ground"))
+        if not 45 <= k < 52:  # a 0.7 s gap: the follower hovers, then follows again
+            block += 1
+            planar = 2.0 + 0.5 * math.sin(0.15 * k)
+            feed("uwb", UwbMeasurement(stamp=t, block=block, range_m=math.hypot(planar, -z), aoa_rad=0.3 * math.sin(0.1 * k)))
+        if k == 20:
+            feed("uwb", UwbMeasurement(stamp=t, block=block + 1000, tag="0x0bad", range_m=1.0, aoa_rad=0.0))  # rejected
+        t = t + PERIOD_S
+        pub_clock.put(SimClock(stamp=t))
+        st = _next_status(statuses, t)
+        log.append(("tick", None, t))
+        seen_modes.add(st.mode)
+        pending = [r.msg for r in commands.drain()]
+    assert {"arming", "takeoff", "follow", "hover"} <= seen_modes
+
+    got_sp = [r.msg for r in setpoints.drain()]
+    health = _health(zsession)
+    assert health["mode"] == "follow" and health["rejected_inputs"] == 1
+
+    # the same inputs, in the same order, with the same `now`, into a core of our own
+    sent_cmds = [e[1] for e in log if e[0] == "event"]
+    core = FollowerCore(load_preset("paper-sim"), "paper", auto_start=True, command_id_base=sent_cmds[0].command_id)
+    want_sp: list[VehicleSetpoint] = []
+    handlers = {"uwb": core.on_uwb, "state": core.on_vehicle_state, "event": core.on_vehicle_event}
+    for kind, msg, now in log:
+        out = core.tick(now) if kind == "tick" else handlers[kind](msg, now)
+        if out.setpoint is not None:
+            want_sp.append(out.setpoint)
+    assert len(got_sp) > 60
+    assert got_sp == want_sp
+    assert [c.command_id for c in sent_cmds] == [sent_cmds[0].command_id, sent_cmds[0].command_id + 1]
+    assert core.mode == "follow" and core.rejected_inputs == 1
+
+    # SIGTERM: clean exit, and the rejected sample was warned about
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=5)
+    assert p.returncode == 0
+    assert "rejected uwb sample" in err and "0x0bad" in err
+
+
+def test_sigterm_exits_zero_within_two_seconds_and_second_instance_refused(procs, router, bus):
+    statuses = bus.queue("follower/status")
+    first = procs.uwbf("follower", "--connect", router)
+    wait_for(lambda: statuses.get(timeout=0.2) is not None, timeout_s=20, what="the first follower's status")
+    second = procs.uwbf("follower", "--connect", router)
+    _, err = second.communicate(timeout=20)
+    assert second.returncode not in (0, None)
+    assert "already running" in err
+    assert first.poll() is None  # the first one is unharmed
+    st = statuses.get(timeout=2.0)
+    assert st is not None and st.msg.mode == "idle"  # no auto start: a real drone never arms because a process started
+    t0 = time.monotonic()
+    first.send_signal(signal.SIGTERM)
+    first.wait(timeout=5)
+    assert time.monotonic() - t0 < 2.0
+    assert first.returncode == 0
+
+
+def test_bad_override_exits_2_naming_it(procs):
+    p = procs.uwbf("follower", "--set", "kp=fast")
+    _, err = p.communicate(timeout=20)
+    assert p.returncode == 2 and "`kp`" in err and "setting `set`" in err
+    p = procs.uwbf("follower", "--config", "nope")
+    _, err = p.communicate(timeout=20)
+    assert p.returncode == 2 and "setting `config`" in err
