@@ -1,0 +1,76 @@
+"""`uwbf sim-world` over a real router: the drivers' keys, the clock, command results, the bounded lead, the end."""
+
+from __future__ import annotations
+
+import threading
+
+from schemas import FollowerStatus, SimClock, VehicleCommand
+from schemas.keys import SIM_CLOCK, alive_key
+from tests.conftest import wait_for
+
+
+def _collect(bus):
+    got = {"clock": [], "uwb": [], "state": [], "tv": [], "tt": [], "event": []}
+    lock = threading.Lock()
+
+    def add(name):
+        def cb(r):
+            with lock:
+                got[name].append(r.msg)
+        return cb
+
+    bus.subscribe(SIM_CLOCK, add("clock"), SimClock)
+    for name, topic in (("uwb", "uwb/measurement"), ("state", "vehicle/state"), ("tv", "truth/vehicle"), ("tt", "truth/target"), ("event", "vehicle/event")):
+        bus.subscribe(topic, add(name))
+    return got
+
+
+def test_world_publishes_the_drivers_keys_answers_commands_and_ends(procs, router, bus):
+    got = _collect(bus)
+    p = procs.uwbf("sim-world", "--connect", router, "--scenario", "paper-sim", "--duration-s", "3", "--speed", "4", "--wait-follower-s", "0")
+    wait_for(lambda: got["clock"], 20, what="the sim clock")
+    cmd = bus.publisher("vehicle/command")
+    cmd.put(VehicleCommand(stamp=0.0, id=7, action="offboard"))
+    cmd.put(VehicleCommand(stamp=0.0, id=8, action="arm"))  # offboard without a setpoint stream: denied
+    wait_for(lambda: any(not c.running for c in got["clock"]), 30, what="the end of the scenario")
+    assert p.wait(10) == 0
+    results = {e.command_id: e for e in got["event"] if e.kind == "command_result"}
+    assert results[7].result == "accepted" and results[7].action == "offboard"
+    assert results[8].result == "temporarily_rejected" and results[8].text
+    clocks = [c.stamp for c in got["clock"] if c.running]
+    assert max(clocks) <= 3.0 + 1e-9 and [c for c in got["clock"] if not c.running][0].stamp == 3.0
+    assert len(clocks) > 200  # 100 Hz of sim time (a few may be dropped under load)
+    blocks = [m.block for m in got["uwb"]]
+    assert blocks == sorted(blocks) and len(blocks) >= 25 and blocks[-1] == 30
+    assert len(got["state"]) > 100 and len(got["tv"]) > 100 and len(got["tt"]) > 100
+    assert abs(got["tt"][0].x_m - 2.3) < 1e-6  # the paper's target, 2.3 m ahead
+
+
+def test_world_never_leads_the_follower_by_more_than_max_lead(procs, router, bus, zsession):
+    got = _collect(bus)
+    token = zsession.liveliness().declare_token(alive_key("uav1", "follower"))  # we play a follower
+    status = bus.publisher("follower/status")
+    try:
+        procs.uwbf("sim-world", "--connect", router, "--scenario", "paper-sim", "--duration-s", "20", "--speed", "0",
+                   "--max-lead-s", "0.15", "--lead-timeout-s", "60", "--wait-follower-s", "30")
+        wait_for(lambda: got["clock"], 20, what="the sim clock")
+        def reached(stamp):  # a follower repeats its status every tick; so do we until the world moves
+            status.put(FollowerStatus(stamp=stamp, mode="follow"))
+            return max(c.stamp for c in got["clock"]) >= stamp + 0.15 - 1e-6
+
+        wait_for(lambda: reached(1.0), 20, interval_s=0.1, what="the world to reach the lead bound")
+        threading.Event().wait(1.0)  # unpaced (speed 0): without the bound it would run to the end meanwhile
+        assert max(c.stamp for c in got["clock"]) <= 1.15 + 1e-6
+        wait_for(lambda: reached(3.0), 20, interval_s=0.1, what="the world to move on")
+        threading.Event().wait(0.5)
+        assert max(c.stamp for c in got["clock"]) <= 3.15 + 1e-6
+    finally:
+        token.undeclare()
+    # the follower is gone: the world is free again and runs to its end
+    wait_for(lambda: any(not c.running for c in got["clock"]), 30, what="the end once no follower is alive")
+
+
+def test_bad_scenario_exits_2(procs):
+    p = procs.uwbf("sim-world", "--scenario", "no-such-scenario")
+    assert p.wait(30) == 2
+    assert "scenario" in p.stderr.read()
