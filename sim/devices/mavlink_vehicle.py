@@ -50,6 +50,17 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     ML.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
 }
 STREAMABLE = set(DEFAULT_INTERVALS_S) | {ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+# PX4 parameters that the navigator / clients use but the vehicle model does not carry (PX4 defaults)
+EXTRA_PARAMS: dict[str, float | int] = {
+    "MIS_TAKEOFF_ALT": 2.5,  # m above home, NAV_TAKEOFF without an altitude
+    "SYS_AUTOSTART": 10040,  # the SIH quadrotor airframe
+    "MAV_SYS_ID": 1,
+    "MAV_COMP_ID": 1,
+    "NAV_DLL_ACT": 0,
+    "NAV_RCL_ACT": 2,
+    "COM_RC_IN_MODE": 1,
+    "SYS_HITL": 0,
+}
 LANDED_CODES = {"undefined": 0, "on_ground": 1, "in_air": 2, "takeoff": 3, "landing": 4}
 RESULT_CODES = {"accepted": 0, "temporarily_rejected": 1, "denied": 2, "unsupported": 3, "failed": 4, "in_progress": 5, "cancelled": 6}
 CAPABILITIES = (
@@ -93,6 +104,7 @@ class MavlinkVehicleEmulator:
         self.drain = drain_events
         self.conn = mavutil.mavlink_connection(connect, source_system=system_id, source_component=component_id)
         self.intervals: dict[int, float] = dict(DEFAULT_INTERVALS_S)
+        self.extra_params: dict[str, float | int] = {k: v for k, v in EXTRA_PARAMS.items() if k not in vehicle.params}
         self._next_due: dict[int, float] = {}
         self._t_boot: float | None = None
         self._t = 0.0
@@ -120,7 +132,17 @@ class MavlinkVehicleEmulator:
         return int(max(0.0, t - (self._t_boot or 0.0)) * 1000) & 0xFFFFFFFF
 
     def _params(self) -> dict:
-        return self.vehicle.params
+        """Every parameter: the model's (live: the model reads them) and the emulator's own extras."""
+        merged = dict(self.extra_params)
+        merged.update(self.vehicle.params)
+        return merged
+
+    def _store_for(self, name: str) -> dict | None:
+        if name in self.vehicle.params:
+            return self.vehicle.params
+        if name in self.extra_params:
+            return self.extra_params
+        return None
 
     def _status(self) -> int:
         ss = getattr(self.vehicle, "system_status", None)
@@ -210,8 +232,8 @@ class MavlinkVehicleEmulator:
 
     def on_param_set(self, msg) -> None:
         name = param_id_str(msg.param_id)
-        params = self._params()
-        if name not in params:
+        params = self._store_for(name)
+        if params is None:
             return  # PX4 answers nothing for an unknown parameter
         if msg.param_type in INT_TYPES:
             params[name] = unpack_int(msg.param_value)
@@ -219,7 +241,7 @@ class MavlinkVehicleEmulator:
             params[name] = int(round(msg.param_value))
         else:
             params[name] = float(msg.param_value)
-        self.send_param(name, sorted(params).index(name))
+        self.send_param(name, sorted(self._params()).index(name))
 
     def send_param(self, name: str, index: int) -> None:
         params = self._params()

@@ -102,7 +102,8 @@ def test_parameter_protocol_byte_packed(rig):
         if m.get_type() == "PARAM_VALUE":
             got[m.param_id] = m
             end_count = m.param_count
-    assert end_count == len(veh.params) == len(got)
+    assert end_count == len(veh.params) + len(th.emu.extra_params) == len(got)
+    assert got["MIS_TAKEOFF_ALT"].param_type == 9
     assert sorted(m.param_index for m in got.values()) == list(range(end_count))
     m = got["COM_OBL_RC_ACT"]
     assert m.param_type == 6 and struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 0
@@ -140,26 +141,19 @@ def test_message_interval_request_message_and_version(rig):
     assert peer.acks(31000) == [3]
 
 
-def test_takeoff_then_land_by_commands():
-    veh = make_vehicle(COM_DISARM_LAND=0.5, land_detect_s=1.0, takeoff_climb_m_s=1.5)
-    peer = Peer()
-    th = run_emulator_thread(veh, f"udpout:127.0.0.1:{peer.port}", home=DEFAULT_HOME)
-    try:
-        peer.wait(lambda m: m.get_type() == "HEARTBEAT", 3.0, "first heartbeat")
-        peer.command(ML.MAV_CMD_NAV_TAKEOFF)  # disarmed: refused
-        assert peer.acks(ML.MAV_CMD_NAV_TAKEOFF) == [1]
-        peer.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1)  # Hold with a global position: armable
-        assert peer.acks(ML.MAV_CMD_COMPONENT_ARM_DISARM) == [0]
-        peer.command(ML.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), DEFAULT_HOME[2] + 1.0)
-        assert peer.acks(ML.MAV_CMD_NAV_TAKEOFF) == [0]
-        peer.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == "AUTO.TAKEOFF", 2.0, "AUTO.TAKEOFF")
-        peer.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == "AUTO.LOITER", 12.0, "Hold after take-off")
-        lpn = peer.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED", 1.0)
-        assert lpn.z == pytest.approx(-1.0, abs=0.2)
-        peer.command(ML.MAV_CMD_NAV_LAND, *([math.nan] * 7))
-        assert peer.acks(ML.MAV_CMD_NAV_LAND) == [0]
-        peer.wait(lambda m: m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == 4, 3.0, "landing")
-        peer.wait(lambda m: m.get_type() == "HEARTBEAT" and not m.base_mode & 128, 15.0, "disarmed after landing")
-    finally:
-        th.stop()
-        peer.close()
+def test_takeoff_and_land_commands(rig):
+    """NAV_TAKEOFF refused while disarmed; armed it shows AUTO.TAKEOFF and climbs; NAV_LAND -> AUTO.LAND.
+    (The whole flight to touchdown and disarm is the MAVSDK test's.)"""
+    peer, veh, th = rig
+    peer.command(ML.MAV_CMD_NAV_TAKEOFF)
+    assert peer.acks(ML.MAV_CMD_NAV_TAKEOFF) == [1]
+    peer.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1)  # Hold with a global position: armable
+    assert peer.acks(ML.MAV_CMD_COMPONENT_ARM_DISARM) == [0]
+    peer.command(ML.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 6), 400.0 + 1.0)  # AMSL: 1 m above home
+    assert peer.acks(ML.MAV_CMD_NAV_TAKEOFF) == [0]
+    hb = peer.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == "AUTO.TAKEOFF", 2.0, "AUTO.TAKEOFF")
+    assert hb.base_mode & 128
+    peer.wait(lambda m: m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == 2, 4.0, "in air")
+    peer.command(ML.MAV_CMD_NAV_LAND, *([math.nan] * 7))
+    assert peer.acks(ML.MAV_CMD_NAV_LAND) == [0]
+    peer.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == "AUTO.LAND", 2.0, "AUTO.LAND")
