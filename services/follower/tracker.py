@@ -54,6 +54,8 @@ class TrackerParams:
     range_sigma_m: float = 0.03  # white range noise
     aoa_sigma_rad: float = math.radians(2.0)  # std of the device's AVERAGED angle output (per-frame: * sqrt(N))
     average_n: int = 10  # firmware PAVRG (1: raw angles)
+    aoa_white_sigma_rad: float = math.radians(0.5)  # white noise on the averaged output (rounding, table), keeps the
+    # moving-average model from deconvolving noise it does not have
     aoa_cone_rad: float = math.radians(60.0)  # |AoA| above this: angle treated as missing
     tag_height_m: float = 0.45  # tag above ground
     antenna_height_m: float = 0.24  # antenna above the vehicle's reference point, along body -z (up)
@@ -420,7 +422,7 @@ class TargetTracker:
             z = np.array([range_m, aoa_rad])
             hx = np.array([r_hat, a_hat])
             H = np.vstack([h_r, h_a])
-            R = np.diag([rr, 1e-8])
+            R = np.diag([rr, max(pr.aoa_white_sigma_rad**2, 1e-10) if self._n > 1 else 0.0])
             nis = self._apply(z, hx, H, R, pr.gate_chi2_joint)
             if nis is not None and nis >= 0:
                 result = UpdateResult("joint", nis, True)

@@ -1,0 +1,149 @@
+"""The target tracker on synthetic data: convergence, dropouts, gating, the working cone, elevation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.follower.tracker import TargetTracker, TrackerParams
+
+
+def array_reading(target, antenna, yaw):
+    """What a level two-antenna array along body y reads: asin(cos(el) sin(az))."""
+    d = np.asarray(target, float) - np.asarray(antenna, float)
+    az = math.atan2(d[1], d[0]) - yaw
+    el = math.atan2(abs(d[2]), math.hypot(d[0], d[1]))
+    return math.asin(math.cos(el) * math.sin(az))
+
+
+def run_static(tr: TargetTracker, target_xy, drone, yaw, n, rng, t0=0.0, sigma_r=0.02, sigma_a=math.radians(2.0)):
+    tz = tr.tag_z_ned
+    antenna = np.array(drone, float) + np.array([0.0, 0.0, -tr.params.antenna_height_m])
+    tgt = np.array([target_xy[0], target_xy[1], tz])
+    for k in range(n):
+        r = float(np.linalg.norm(tgt - antenna)) + rng.normal(0, sigma_r)
+        a = array_reading(tgt, antenna, yaw) + rng.normal(0, sigma_a)
+        tr.update(t0 + 0.1 * k, r, a, drone, yaw)
+    return t0 + 0.1 * n
+
+
+def test_converges_and_covariance_shrinks():
+    rng = np.random.default_rng(1)
+    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.45, antenna_height_m=0.24, accel_psd_m2_s3=0.01))
+    run_static(tr, (2.0, 1.0), (0.0, 0.0, -1.0), 0.3, 1, rng)
+    p0 = np.trace(tr.estimate()[2][:2, :2])
+    t = run_static(tr, (2.0, 1.0), (0.0, 0.0, -1.0), 0.3, 100, rng, t0=0.1)
+    pos, vel, cov = tr.estimate(t)
+    assert np.hypot(*(pos - [2.0, 1.0])) < 0.05
+    assert np.hypot(*vel) < 0.2
+    assert np.trace(cov[:2, :2]) < 0.2 * p0
+    assert tr.stats.rejected == 0
+
+
+def test_moving_target_with_moving_average_has_no_lag():
+    """A target walking across at 1 m/s, the angle averaged over 10 frames like the firmware: the
+    augmented-state model removes the half-window lag that a plain filter shows."""
+    rng = np.random.default_rng(2)
+    errs = {}
+    for n_model in (1, 10):
+        tr = TargetTracker(TrackerParams(average_n=n_model, tag_height_m=0.0, antenna_height_m=0.0, accel_psd_m2_s3=0.5,
+                                         aoa_sigma_rad=math.radians(1.0), aoa_cone_rad=math.radians(80)))
+        hist, e = [], []
+        for k in range(200):
+            t = 0.1 * k
+            tgt = np.array([4.0, -3.0 + 0.03 * k, 0.0])
+            drone = np.array([0.0, 0.0, -1.0])
+            hist.append(array_reading(tgt, drone, 0.0))
+            a = float(np.mean(hist[-10:])) + rng.normal(0, math.radians(0.3))
+            tr.update(t, float(np.linalg.norm(tgt - drone)) + rng.normal(0, 0.01), a, drone, 0.0)
+            if k > 100:
+                e.append(np.hypot(*(tr.estimate(t)[0] - tgt[:2])))
+        errs[n_model] = float(np.mean(e))
+    assert errs[10] < 0.5 * errs[1], errs
+
+
+def test_dropout_predicts_with_growing_covariance():
+    rng = np.random.default_rng(3)
+    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, accel_psd_m2_s3=0.5))
+    drone = (0.0, 0.0, -1.0)
+    for k in range(100):  # walking north at 0.5 m/s
+        t = 0.1 * k
+        tgt = np.array([2.0 + 0.05 * k, 0.5, 0.0])
+        ant = np.array(drone)
+        tr.update(t, float(np.linalg.norm(tgt - ant)) + rng.normal(0, 0.02), array_reading(tgt, ant, 0.0) + rng.normal(0, 0.02), drone, 0.0)
+    t_last = 9.9
+    covs = [np.trace(tr.estimate(t_last + dt)[2][:2, :2]) for dt in (0.0, 0.5, 1.0, 2.0)]
+    assert all(b > a for a, b in zip(covs, covs[1:]))
+    pos, vel, _ = tr.estimate(t_last + 1.0)  # predicted along the velocity
+    assert abs(vel[0] - 0.5) < 0.15
+    assert abs(pos[0] - (2.0 + 0.05 * 99 + 0.5)) < 0.2
+    assert tr.t == t_last  # estimate() does not change the filter
+
+
+def test_outlier_is_gated():
+    rng = np.random.default_rng(4)
+    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0))
+    t = run_static(tr, (3.0, 0.0), (0.0, 0.0, -1.0), 0.0, 50, rng)
+    before = tr.estimate(t)[0].copy()
+    res = tr.update(t, 3.16 + 2.0, math.radians(40.0), (0.0, 0.0, -1.0), 0.0)  # 2 m and 40 deg off
+    assert res.kind == "rejected"
+    assert tr.stats.rejected == 1
+    assert np.hypot(*(tr.estimate(t)[0] - before)) < 0.02
+
+
+def test_angle_outside_cone_is_range_only():
+    rng = np.random.default_rng(5)
+    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, aoa_cone_rad=math.radians(60)))
+    t = run_static(tr, (3.0, 0.0), (0.0, 0.0, -1.0), 0.0, 30, rng)
+    y_before = tr.estimate(t)[0][1]
+    res = tr.update(t + 0.1, math.hypot(3.0, 1.0), math.radians(80.0), (0.0, 0.0, -1.0), 0.0)  # behind-the-face garbage
+    assert res.kind == "range" and not res.aoa_used
+    assert tr.stats.range_only == 1
+    assert abs(tr.estimate(t + 0.1)[0][1] - y_before) < 0.05  # the bad angle did not move it sideways
+    wide = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, aoa_cone_rad=math.radians(89), gate_chi2_joint=1e9))
+    run_static(wide, (3.0, 0.0), (0.0, 0.0, -1.0), 0.0, 30, np.random.default_rng(5))
+    assert wide.update(t + 0.1, math.hypot(3.0, 1.0), math.radians(80.0), (0.0, 0.0, -1.0), 0.0).kind == "joint"
+    assert abs(wide.estimate(t + 0.1)[0][1] - y_before) > 0.2  # with the angle used, it would have
+
+
+def test_elevation_compression_undone():
+    """Tag 1.5 m below the antenna at 1.5 m planar, 40 deg to the right: the array reads about 30 deg. The
+    tracker's estimate lands on the true point; the naive planar reading is 0.27 m off sideways."""
+    rng = np.random.default_rng(6)
+    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, aoa_cone_rad=math.radians(75)))
+    az = math.radians(40.0)
+    target = (1.5 * math.cos(az), 1.5 * math.sin(az))
+    drone = (0.0, 0.0, -1.5)
+    reading = array_reading((*target, 0.0), drone, 0.0)
+    assert math.degrees(reading) < 33.0
+    t = run_static(tr, target, drone, 0.0, 60, rng, sigma_r=0.01, sigma_a=math.radians(0.5))
+    pos = tr.estimate(t)[0]
+    assert np.hypot(*(pos - target)) < 0.05
+    naive = 1.5 * np.array([math.cos(reading), math.sin(reading)])
+    assert np.hypot(*(naive - target)) > 0.2
+
+
+def test_bad_input_counted_not_raised():
+    tr = TargetTracker(TrackerParams())
+    assert tr.update(0.0, float("nan"), 0.1, (0, 0, -1), 0.0).kind == "bad"
+    assert tr.update(0.0, 2.0, 0.1, (0, 0), 0.0).kind == "bad"
+    assert tr.stats.bad_input == 2
+    assert tr.estimate() is None
+    assert tr.update(0.0, 2.0, None, (0, 0, -1), 0.0).kind == "waiting"  # no angle yet: cannot start
+
+
+def test_calibration_is_applied():
+    from services.uwb_driver.calibration import Calibration
+
+    # a device reading 5 deg too far left and 0.1 m too long, corrected by a constant calibration
+    cal = Calibration(5, (1.0,), (0.0,), ((math.radians(5.0),),), ((0.1,),))
+    rng = np.random.default_rng(7)
+    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0), calibration=cal)
+    drone = np.array([0.0, 0.0, -1.0])
+    tgt = np.array([2.5, 0.5, 0.0])
+    for k in range(60):
+        r = float(np.linalg.norm(tgt - drone)) + 0.1 + rng.normal(0, 0.01)
+        a = array_reading(tgt, drone, 0.0) - math.radians(5.0) + rng.normal(0, 0.005)
+        tr.update(0.1 * k, r, a, drone, 0.0)
+    assert np.hypot(*(tr.estimate(5.9)[0] - tgt[:2])) < 0.04
