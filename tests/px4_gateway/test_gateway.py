@@ -1,0 +1,251 @@
+"""The gateway as a process (`uwbf px4-gateway`) over real UDP against the MAVLink vehicle emulator backed by
+the real VehicleModel, with real Zenoh through the test's router."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+from schemas.vehicle import VehicleCommand, VehicleSetpoint, VehicleVision
+from sim.devices.mavlink_vehicle import run_emulator_thread
+from tests.conftest import wait_for
+from tests.px4_gateway.mavpeer import Peer, free_udp_port, make_vehicle
+
+ML = __import__("pymavlink.mavutil", fromlist=["mavlink"]).mavlink
+
+
+class Rig:
+    """Gateway process + emulator thread + the test's bus (states and events collected)."""
+
+    def __init__(self, procs, router, bus, tmp_path, *gw_args, vehicle=None, emulator=True):
+        self.procs, self.router, self.bus, self.tmp = procs, router, bus, tmp_path
+        self.port = free_udp_port()
+        self.states = bus.queue("vehicle/state", maxlen=100_000)
+        self.events_q = bus.queue("vehicle/event")
+        self.events: list = []
+        self.state_log: list = []
+        self.log_path = tmp_path / "gateway.log"
+        self.gw = procs.uwbf("px4-gateway", "--connect", router, "--mavlink", f"udpin:127.0.0.1:{self.port}",
+                             "--link-timeout-s", "1.0", *gw_args, stdout=open(os.devnull, "w"), stderr=open(self.log_path, "w"))
+        self.emu = None
+        if emulator:
+            self.start_emulator(vehicle or make_vehicle())
+
+    def start_emulator(self, vehicle):
+        self.vehicle = vehicle
+        self.emu = run_emulator_thread(vehicle, f"udpout:127.0.0.1:{self.port}")
+        return self.emu
+
+    def stop_emulator(self):
+        self.emu.stop()
+
+    def pump(self):
+        self.events.extend(r.msg for r in self.events_q.drain())
+        self.state_log.extend(r.msg for r in self.states.drain())
+
+    def state(self):
+        self.pump()
+        return self.state_log[-1] if self.state_log else None
+
+    def wait_state(self, pred, timeout_s=10.0, what="state"):
+        def check():
+            self.pump()
+            return next((s for s in reversed(self.state_log[-50:]) if pred(s)), None)
+        return wait_for(check, timeout_s, what=what)
+
+    def wait_event(self, pred, timeout_s=10.0, what="event", since=0):
+        def check():
+            self.pump()
+            return next((e for e in self.events[since:] if pred(e)), None)
+        return wait_for(check, timeout_s, what=what)
+
+    def gateway_log(self) -> str:
+        return self.log_path.read_text()
+
+
+@pytest.fixture
+def rig_factory(procs, router, bus, tmp_path):
+    made = []
+
+    def make(*args, **kw):
+        r = Rig(procs, router, bus, tmp_path, *args, **kw)
+        made.append(r)
+        return r
+
+    yield make
+    for r in made:
+        if r.emu is not None:
+            r.emu.stop()
+    for r in made:  # a handler that failed would be logged with its traceback
+        assert "Traceback" not in r.gateway_log(), r.gateway_log()[-3000:]
+
+
+class SetpointPublisher:
+    """The follower's 10 Hz setpoint stream (vx, vy, z, yaw) on Zenoh; ``stop()`` is the follower dying."""
+
+    def __init__(self, bus, z_m=-2.0):
+        self.pub = bus.publisher("vehicle/setpoint")
+        self.z_m = z_m
+        self._stop = threading.Event()
+        self.last = 0.0
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.pub.put(VehicleSetpoint(stamp=time.time(), vx_m_s=0.0, vy_m_s=0.0, z_m=self.z_m, yaw_rad=0.0))
+            self.last = time.monotonic()
+            self._stop.wait(0.1)
+
+    def stop(self):
+        self._stop.set()
+        self._t.join(1.0)
+        return self.last
+
+
+def result_of(rig, cid, timeout_s=6.0):
+    return rig.wait_event(lambda e: e.kind == "command_result" and e.command_id == cid, timeout_s, what=f"result of command {cid}")
+
+
+def test_session_commands_setpoints_failsafe(rig_factory, bus):
+    rig = rig_factory("--environment", "indoor")
+    st = rig.wait_state(lambda s: s.link_ok, 15, "first state")
+    assert st.flight_mode == "AUTO.LOITER" and not st.armed and st.landed_state == "on_ground"
+    assert st.battery_remaining_frac == pytest.approx(1.0, abs=0.02) and st.position_valid
+    # 30-50 Hz
+    n0 = len(rig.state_log)
+    time.sleep(1.0)
+    rig.pump()
+    assert 30 <= len(rig.state_log) - n0 <= 60
+    # the parameter check at connect: PX4's default COM_OBL_RC_ACT 0 is unsafe indoors
+    ev = rig.wait_event(lambda e: e.kind == "parameter" and "COM_OBL_RC_ACT" in e.text, 8, "parameter warning")
+    assert "indoors" in ev.text and ev.severity == 4
+    assert "COM_OBL_RC_ACT = 0" in rig.gateway_log()
+
+    cmd = bus.publisher("vehicle/command")
+    cmd.put(VehicleCommand(stamp=time.time(), id=1, action="offboard"))
+    res = result_of(rig, 1)
+    assert (res.result, res.action) == ("accepted", "offboard")  # PX4 acks 0, 0
+    rig.wait_event(lambda e: e.kind == "mode_change" and e.text == "OFFBOARD", 3, "mode OFFBOARD")
+    cmd.put(VehicleCommand(stamp=time.time(), id=2, action="arm"))  # no setpoint stream yet
+    res = result_of(rig, 2)
+    assert res.result == "temporarily_rejected" and "Arming denied" in res.text
+
+    sp = SetpointPublisher(bus)
+    time.sleep(1.3)
+    cmd.put(VehicleCommand(stamp=time.time(), id=3, action="arm"))
+    res = result_of(rig, 3)
+    assert res.result == "accepted" and "Armed by external command" in res.text
+    rig.wait_state(lambda s: s.armed and s.flight_mode == "OFFBOARD", 3, "armed in OFFBOARD")
+    # an out-of-limit setpoint: refused with an event, never forwarded
+    bus.publisher("vehicle/setpoint").put(VehicleSetpoint(stamp=time.time(), vx_m_s=8.0, vy_m_s=0.0, z_m=-2.0, yaw_rad=0.0))
+    ev = rig.wait_event(lambda e: e.kind == "setpoint_refused", 3, "setpoint_refused")
+    assert "horizontal speed 8.00" in ev.text
+    # external vision -> ODOMETRY (VISION estimator, NED / FRD, variances at PX4's indices, velocity NaN)
+    bus.publisher("vehicle/vision").put(VehicleVision(stamp=time.time(), x_m=1.0, y_m=2.0, z_m=-0.5, q=(0.0, 0.0, 0.0, 1.0),
+                                                      position_variance_m2=(1e-4, 2e-4, 3e-4), angle_variance_rad2=(1e-3, 2e-3, 3e-3), reset_counter=4))
+    odo = wait_for(lambda: rig.emu.emu.last_vision, 3, what="ODOMETRY")
+    assert (odo.estimator_type, odo.frame_id, odo.child_frame_id, odo.reset_counter) == (2, 1, 12, 4)
+    assert (odo.x, odo.y, odo.z) == pytest.approx((1.0, 2.0, -0.5)) and list(odo.q) == pytest.approx([0, 0, 0, 1])
+    cov = odo.pose_covariance
+    assert [cov[i] for i in (0, 6, 11, 15, 18, 20)] == pytest.approx([1e-4, 2e-4, 3e-4, 1e-3, 2e-3, 3e-3])
+    assert math.isnan(odo.vx) and math.isnan(odo.velocity_covariance[0])
+
+    # the follower dies: forwarding stops, PX4's own failsafe (COM_OBL_RC_ACT 0: POSCTL) acts ~1 s later
+    n_events = len(rig.events)
+    last = sp.stop()
+    ev = rig.wait_event(lambda e: e.kind == "mode_change" and e.text == "POSCTL", 5, "failsafe mode change", since=n_events)
+    delay = time.monotonic() - last
+    assert 0.9 <= delay <= 2.5
+    rig.wait_event(lambda e: e.kind == "failsafe", 2, "failsafe event", since=n_events)
+    assert any(e.kind == "status_text" and e.text == "Failsafe activated" for e in rig.events[n_events:])
+    rig.wait_state(lambda s: s.flight_mode == "POSCTL" and s.armed, 2, "POSCTL state")
+    log = list(rig.emu.emu.setpoint_log)
+    assert log and all(entry[1] == 0x9E3 for entry in log)  # vx, vy, z, yaw
+    assert max(abs(entry[5]) for entry in log) < 3.0  # the refused 8 m/s never reached the vehicle
+    # no fake proof of life: nothing was sent after the follower stopped
+    with rig.emu.lock:
+        t_now = rig.emu.t
+    assert t_now - log[-1][0] >= delay - 0.3
+
+
+def test_link_loss_and_reconnect_with_parameter_recheck(rig_factory):
+    rig = rig_factory("--environment", "indoor")
+    rig.wait_state(lambda s: s.link_ok, 15, "link up")
+    rig.wait_event(lambda e: e.kind == "parameter", 8, "first parameter check")
+    rig.stop_emulator()
+    n = len(rig.events)
+    ev = rig.wait_event(lambda e: e.kind == "link" and e.text.startswith("lost"), 4, "link lost", since=n)
+    assert ev.severity == 2
+    st = rig.wait_state(lambda s: not s.link_ok, 3, "stale state")
+    assert not st.position_valid and st.stamp < time.time() - 0.9  # the last known values, with their old stamp
+    # PX4 comes back (a new process on a new port), this time with safe indoor parameters
+    n = len(rig.events)
+    rig.start_emulator(make_vehicle(COM_OBL_RC_ACT=4))
+    rig.wait_event(lambda e: e.kind == "link" and e.text == "restored", 6, "link restored", since=n)
+    rig.wait_state(lambda s: s.link_ok and s.position_valid, 3, "fresh state")
+    ev = rig.wait_event(lambda e: e.kind == "parameter", 8, "parameter re-check", since=n)
+    assert ev.text.startswith("parameters ok") and "COM_OBL_RC_ACT=4" in ev.text
+
+
+def test_command_retransmission_and_timeout(rig_factory, bus):
+    """A flight controller that never acks: resend every retry_s with confirmation 0, 1, 2, then timeout."""
+    rig = rig_factory("--command-retry-s", "0.3", "--command-attempts", "3", "--no-check-params", "--no-request-rates", emulator=False)
+    from pymavlink import mavutil
+
+    px4 = mavutil.mavlink_connection(f"udpout:127.0.0.1:{rig.port}", source_system=1, source_component=1)
+    try:
+        stop = threading.Event()
+
+        def beat():
+            while not stop.is_set():
+                px4.mav.heartbeat_send(2, 12, 0x1D, 0x03040000, 3)
+                stop.wait(0.2)
+
+        threading.Thread(target=beat, daemon=True).start()
+        rig.wait_event(lambda e: e.kind == "link", 10, "link up")
+        bus.publisher("vehicle/command").put(VehicleCommand(stamp=time.time(), id=42, action="land"))
+        seen = []
+        end = time.monotonic() + 3
+        while time.monotonic() < end and len(seen) < 3:
+            m = px4.recv_match(type="COMMAND_LONG", blocking=True, timeout=0.1)
+            if m is not None:
+                seen.append(m)
+        assert [m.confirmation for m in seen] == [0, 1, 2] and {m.command for m in seen} == {21}
+        assert all(math.isnan(m.param1) and math.isnan(m.param7) for m in seen)
+        assert (seen[0].target_system, seen[0].target_component) == (1, 1) and seen[0].get_srcSystem() == 245
+        res = result_of(rig, 42, 3)
+        assert res.result == "timeout" and "3 attempts" in res.text
+        stop.set()
+    finally:
+        px4.close()
+
+
+def test_gcs_forwarding_and_sigterm(rig_factory):
+    gcs = Peer(sysid=255, compid=190)
+    try:
+        rig = rig_factory("--forward", f"udpout:127.0.0.1:{gcs.port}")
+        rig.wait_state(lambda s: s.link_ok, 15, "link up")
+        hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.autopilot == 12, 5, "PX4 heartbeat relayed to the GCS")
+        assert hb.get_srcSystem() == 1
+        gcs.gcs_heartbeat()
+        gcs.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+        pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T", 5, "PARAM_VALUE relayed back")
+        assert pv.param_value == pytest.approx(1.0)
+        gcs.command(ML.MAV_CMD_SET_MESSAGE_INTERVAL, 245, 1_000_000)
+        ack = gcs.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 511 and m.target_system == 255, 5, "ack to the GCS")
+        assert ack.result == 0
+        assert rig.emu.emu.received.get("PARAM_REQUEST_READ", 0) >= 1 and rig.emu.emu.gcs_seen
+        # SIGTERM: clean exit within 2 s
+        t0 = time.monotonic()
+        os.killpg(rig.gw.pid, signal.SIGTERM)
+        assert rig.gw.wait(5) == 0
+        assert time.monotonic() - t0 < 2.0
+        assert "stopped" in rig.gateway_log()
+    finally:
+        gcs.close()
