@@ -1,0 +1,49 @@
+"""`uwbf tune` on a tiny search: it runs, checks hold-out seeds, and writes a preset that loads back."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+from conftest import REPO, uwbf_cmd
+from services.follower.config import load_preset
+from sim.evaluate.tune import candidates, run_cost
+
+
+def test_cost_orders_runs():
+    good = {"follow_start_s": 8.0, "range_err_rms_m": 0.1, "loc_err_rms_m": 0.05, "aoa_within_15deg_frac": 1.0, "land_events": 0, "hover_events": 0}
+    landed = dict(good, land_events=1)
+    assert run_cost(good) < run_cost(landed)
+    assert run_cost({"follow_start_s": None}) == 10.0
+
+
+def test_candidates_start_with_the_base_and_are_seeded():
+    import numpy as np
+
+    base = {"kp": 1.5, "kd": 0.3, "ki": 0.6}
+    a = candidates(base, 4, np.random.default_rng(0))
+    b = candidates(base, 4, np.random.default_rng(0))
+    assert a[0] == base and a == b and len(a) == 4
+    assert all(base[g] / 3 - 1e-3 <= c[g] <= base[g] * 3 + 1e-3 for c in a for g in base)
+
+
+def test_tiny_tune_writes_a_valid_preset(tmp_path):
+    out = tmp_path / "uwbf-tuned.toml"
+    p = subprocess.run(
+        uwbf_cmd("tune", "--scenario", "paper-sim", "--controller", "paper", "--seeds", "1", "--holdout-seeds", "1",
+                 "--candidates", "2", "--duration", "25", "--out", str(out), "--json"),
+        cwd=REPO, capture_output=True, text=True, timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["holdout_seeds"] and doc["holdout_seeds"][0] not in (1,)  # checked on a seed it did not tune on
+    cfg = load_preset(str(out))
+    assert cfg.name == "uwbf-tuned"
+    assert (cfg.kp, cfg.kd, cfg.ki) == (doc["best_gains"]["kp"], doc["best_gains"]["kd"], doc["best_gains"]["ki"])
+    assert cfg.following_distance_m == 1.5  # the scenario's preset carried over
+    assert "hold-out" in out.read_text()
+
+
+def test_bad_setting_exits_2():
+    p = subprocess.run(uwbf_cmd("tune", "--seeds", "0"), cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "seeds" in p.stderr

@@ -1,0 +1,103 @@
+"""The uwbf control law on hand-made cases (pure: measurements and vehicle states built by hand)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from schemas.vehicle import VehicleState
+from services.follower.config import load_preset
+from services.follower.controllers import make_controller
+from services.follower.controllers.base import ControlCommand, Controller, MountedMeasurement
+
+
+def cfg(**kw):
+    return load_preset("uwbf-sim").with_overrides({"tag_height_m": 0.0, "antenna_height_m": 0.0, **kw})
+
+
+def state(x=0.0, y=0.0, yaw=0.0, vx=0.0, vy=0.0, t=0.0):
+    return VehicleState(stamp=t, x_m=x, y_m=y, z_m=-2.0, vx_m_s=vx, vy_m_s=vy, vz_m_s=0.0, yaw_rad=yaw, armed=True)
+
+
+def meas(t, target, drone, yaw, block):
+    """A perfect sample (slant range; array angle) of a tag on the ground seen from a drone at 2 m."""
+    d = np.array([target[0] - drone[0], target[1] - drone[1], 2.0])
+    az = math.atan2(d[1], d[0]) - yaw
+    el = math.atan2(2.0, math.hypot(d[0], d[1]))
+    return MountedMeasurement(stamp=t, block=block, range_m=float(np.linalg.norm(d)), aoa_rad=math.asin(math.cos(el) * math.sin(az)))
+
+
+def feed(ctrl, target_fn, drone, yaw, n, t0=0.0):
+    cmd = None
+    for k in range(n):
+        t = t0 + 0.1 * k
+        cmd = ctrl.on_measurement(meas(t, target_fn(t), drone, yaw, k), state(*drone, yaw=yaw, t=t), t)
+    return cmd
+
+
+def test_registry_builds_it():
+    c = make_controller("uwbf", cfg())
+    assert isinstance(c, Controller) and c.name == "uwbf"
+
+
+def test_far_static_target_approach_and_face_it():
+    c = make_controller("uwbf", cfg())
+    cmd = feed(c, lambda t: (4.0, 1.0), (0.0, 0.0), 0.0, 30)
+    assert isinstance(cmd, ControlCommand)
+    v = np.array([cmd.vx_m_s, cmd.vy_m_s])
+    u = np.array([4.0, 1.0]) / math.hypot(4.0, 1.0)
+    assert v @ u > 0.5 and abs(u[0] * v[1] - u[1] * v[0]) < 0.15 * np.linalg.norm(v)  # toward the target
+    assert abs(cmd.yaw_rad - math.atan2(1.0, 4.0)) < math.radians(2)
+    assert abs(cmd.status["target_x_m"] - 4.0) < 0.05 and abs(cmd.status["target_y_m"] - 1.0) < 0.05
+    assert cmd.status["range_error_m"] > 2.0
+    assert cmd.z_m == -2.0
+    assert np.hypot(*v) <= c.config.max_speed_m_s + 1e-9
+
+
+def test_too_close_backs_off():
+    c = make_controller("uwbf", cfg())
+    cmd = feed(c, lambda t: (1.0, 0.0), (0.0, 0.0), 0.0, 30)  # 1.0 m, wanted 1.5 m
+    assert cmd.vx_m_s < -0.2 and abs(cmd.vy_m_s) < 0.1
+
+
+def test_inside_bubble_never_approaches():
+    c = make_controller("uwbf", cfg(min_distance_m=0.6))
+    cmd = feed(c, lambda t: (0.4, 0.0), (0.0, 0.0), 0.0, 20)  # target walking away would pull: still no approach
+    assert cmd.vx_m_s <= 1e-9
+
+
+def test_moving_target_gets_feed_forward_and_tick_predicts():
+    c = make_controller("uwbf", cfg())
+    walk = lambda t: (1.5 + 1.0 * t, 0.0)  # noqa: E731  north at 1 m/s, the drone keeping station 1.5 m behind
+    cmd = None
+    for k in range(60):
+        t = 0.1 * k
+        drone = (1.0 * t, 0.0)
+        cmd = c.on_measurement(meas(t, walk(t), drone, 0.0, k), state(*drone, vx=1.0, t=t), t)
+    assert abs(cmd.status["target_vx_m_s"] - 1.0) < 0.15
+    assert 0.8 < cmd.vx_m_s < 1.3  # mostly feed-forward: the range error is ~0
+    assert abs(cmd.status["range_error_m"]) < 0.1
+    # a dropout: on_tick keeps predicting the target forward
+    t_last = 5.9
+    tick = c.on_tick(state(1.0 * t_last, 0.0, vx=1.0, t=t_last + 0.5), t_last + 0.5)
+    assert tick is not None
+    assert abs(tick.status["target_x_m"] - walk(t_last + 0.5)[0]) < 0.15
+    cov_now = cmd.status["target_cov_m2"][0]
+    assert tick.status["target_cov_m2"][0] > cov_now
+
+
+def test_acceleration_limited():
+    c = make_controller("uwbf", cfg())
+    feed(c, lambda t: (1.5, 0.0), (0.0, 0.0), 0.0, 10)  # at the stand-off point: ~zero command
+    # the target jumps 3 m away (re-init after a loss): the command may not jump by more than a_max * dt
+    c.tracker.reset()
+    cmd = c.on_measurement(meas(1.0, (4.5, 0.0), (0.0, 0.0), 0.0, 99), state(t=1.0), 1.0)
+    assert math.hypot(cmd.vx_m_s, cmd.vy_m_s) <= c.law["max_accel_m_s2"] * 0.1 + 0.05
+
+
+def test_no_command_before_the_first_angle():
+    c = make_controller("uwbf", cfg())
+    m = MountedMeasurement(stamp=0.0, block=0, range_m=3.0, aoa_rad=None)
+    assert c.on_measurement(m, state(), 0.0) is None
+    assert c.on_tick(state(), 0.1) is None
