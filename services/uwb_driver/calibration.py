@@ -8,7 +8,8 @@ follower and the tracker (``calibration_file``)::
     range_m, aoa_rad = cal.correct(measured_range_m, measured_aoa_rad)   # aoa None -> None
 
 Tables are indexed ``[range knot][aoa knot]``; between knots the value is bilinear, outside them it is
-clamped to the edge. ``aoa_correction_rad`` is true - measured (added), ``range_bias_m`` is measured - true
+clamped to the edge (with ``fade_m`` set, the correction fades to zero over that distance beyond the
+first/last range knot: a correction is trusted less far from where it was measured). ``aoa_correction_rad`` is true - measured (added), ``range_bias_m`` is measured - true
 (subtracted). A measured |AoA| beyond ``aoa_valid_rad`` is not trusted: ``correct`` returns None for it.
 """
 
@@ -55,6 +56,8 @@ class Calibration:
     aoa_correction_rad: tuple[tuple[float, ...], ...]  # [range][aoa]: true - measured
     range_bias_m: tuple[tuple[float, ...], ...]  # [range][aoa]: measured - true
     aoa_valid_rad: float = DEFAULT_AOA_VALID_RAD  # |measured aoa| beyond this is not trusted
+    # beyond the range knots the corrections fade to zero over this distance, m (None: clamped at the edge)
+    fade_m: float | None = None
 
     def __post_init__(self) -> None:
         problem = _check_tables(self)
@@ -67,7 +70,12 @@ class Calibration:
         a0, a1, wa = _bracket(self.aoa_knots_rad, aoa_rad)
         low = (1.0 - wa) * table[r0][a0] + wa * table[r0][a1]
         high = (1.0 - wa) * table[r1][a0] + wa * table[r1][a1]
-        return (1.0 - wr) * low + wr * high
+        value = (1.0 - wr) * low + wr * high
+        if self.fade_m is not None:
+            outside = max(self.range_knots_m[0] - range_m, range_m - self.range_knots_m[-1], 0.0)
+            if outside > 0.0:
+                value *= max(0.0, 1.0 - outside / self.fade_m)
+        return value
 
     def correct(self, range_m: float, aoa_rad: float | None) -> tuple[float, float | None]:
         """(corrected slant range m, corrected AoA rad or None). Bilinear, clamped at the table's edges.
@@ -104,6 +112,8 @@ class Calibration:
         channel: int | None = None,
         aoa_valid_rad: float = DEFAULT_AOA_VALID_RAD,
         smoothing: float = 1e-3,
+        max_aoa_error_rad: float = math.radians(45.0),
+        fade_m: float | None = None,
     ) -> "Calibration":
         """Fits both tables to samples (one entry per sample in each array; scattered or on a grid).
 
@@ -113,7 +123,9 @@ class Calibration:
         angle) is then fitted to these centroids by weighted least squares with a weak first-difference
         penalty, which fills empty cells by interpolation between neighbours and by the nearest value
         beyond the data. Non-finite samples are ignored.
-        A sample with a NaN angle (no angle) still serves the range bias, at 0 rad.
+        A sample with a NaN angle (no angle) still serves the range bias, at 0 rad. Cells whose AoA error
+        exceeds ``max_aoa_error_rad`` (a sign flip near +-90 deg, which no smooth table can undo) are left
+        out of the AoA table.
         """
         rk = tuple(float(k) for k in range_knots_m)
         ak = tuple(float(k) for k in aoa_knots_rad)
@@ -130,14 +142,15 @@ class Calibration:
         aoa_ok = range_ok & np.isfinite(ma) & np.isfinite(ta)
         # the AoA table: robust centroids of (measured range, measured aoa, true - measured) per true cell
         cr, ca, cy, cw = _centroids(tr[aoa_ok], ta[aoa_ok], mr[aoa_ok], ma[aoa_ok], (ta - ma)[aoa_ok])
-        corr = _fit_surface(rk, ak, cr, ca, cy, cw, smoothing)
+        sane = np.abs(cy) <= max_aoa_error_rad
+        corr = _fit_surface(rk, ak, cr[sane], ca[sane], cy[sane], cw[sane], smoothing)
         # the range table: every sample with a range; no angle counts as 0 rad
         ta0 = np.where(np.isfinite(ta), ta, 0.0)
         ma0 = np.where(np.isfinite(ma), ma, 0.0)
         cr, ca, cy, cw = _centroids(tr[range_ok], ta0[range_ok], mr[range_ok], ma0[range_ok], (mr - tr)[range_ok])
         bias = _fit_surface(rk, ak, cr, ca, cy, cw, smoothing)
         to_t = lambda a: tuple(tuple(float(v) for v in row) for row in a)  # noqa: E731
-        return cls(channel, rk, ak, to_t(corr), to_t(bias), float(aoa_valid_rad))
+        return cls(channel, rk, ak, to_t(corr), to_t(bias), float(aoa_valid_rad), fade_m)
 
     # --- files ------------------------------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -149,6 +162,7 @@ class Calibration:
             "aoa_correction_rad": [list(r) for r in self.aoa_correction_rad],
             "range_bias_m": [list(r) for r in self.range_bias_m],
             "aoa_valid_rad": self.aoa_valid_rad,
+            "fade_m": self.fade_m,
         }
 
     @classmethod
@@ -166,13 +180,15 @@ class Calibration:
             corr = tuple(tuple(float(v) for v in row) for row in doc["aoa_correction_rad"])
             bias = tuple(tuple(float(v) for v in row) for row in doc["range_bias_m"])
             valid = float(doc.get("aoa_valid_rad", DEFAULT_AOA_VALID_RAD))
+            fade = doc.get("fade_m")
+            fade = None if fade is None else float(fade)
         except KeyError as exc:
             raise CalibrationError(f"missing field {exc.args[0]!r}") from None
         except (TypeError, ValueError) as exc:
             if isinstance(exc, CalibrationError):
                 raise
             raise CalibrationError(f"a table holds a non-number: {exc}") from None
-        return cls(channel, rk, ak, corr, bias, valid)
+        return cls(channel, rk, ak, corr, bias, valid, fade)
 
     def save(self, path: str | Path) -> None:
         """Writes the calibration as JSON (format ``uwbf.calibration/1``)."""
@@ -214,6 +230,8 @@ def _check_tables(cal: Calibration) -> str:
             return f"{name} holds a non-finite value"
     if not math.isfinite(cal.aoa_valid_rad) or cal.aoa_valid_rad <= 0:
         return f"aoa_valid_rad must be a positive number, got {cal.aoa_valid_rad}"
+    if cal.fade_m is not None and not (math.isfinite(cal.fade_m) and cal.fade_m > 0):
+        return f"fade_m must be a positive number or None, got {cal.fade_m}"
     return ""
 
 

@@ -65,6 +65,9 @@ class QorvoEmulator:
         self.silent_commands: set[str] = set()
         self.commands: list[str] = []
         self.dropped_writes = 0  # bytes that could not be written (nobody reading, buffer full)
+        # the board's own PDoA offset, deg (None: print the fed PDoA as is). When set, the printed PDoA is
+        # the fed one + this - the configured offset (PDOAOFF on 1.0, the CALKEY on 1.1), like the firmware.
+        self.pdoa_hw_offset_deg: float | None = None
         self.plugged = False
         self._lock = threading.RLock()
         self._master: int | None = None
@@ -192,6 +195,19 @@ class QorvoEmulator:
         self.write_raw(text.encode())
         return True
 
+    def configured_offset_deg(self) -> float:
+        """The PDoA offset the device subtracts now, deg."""
+        if self.generation == "1.0":
+            return float(self.pdoaoff)
+        return math.degrees(next(iter(self.calkeys.values()), 0) / 2048.0)
+
+    def _pdoa_deg(self, m: UwbMeasurement) -> float:
+        pdoa = m.pdoa_rad if m.pdoa_rad is not None else _ideal_pdoa_rad(m.aoa_rad or 0.0)
+        deg = math.degrees(pdoa)
+        if self.pdoa_hw_offset_deg is not None:
+            deg += self.pdoa_hw_offset_deg - self.configured_offset_deg()
+        return max(-180.0, min(180.0, deg))
+
     def format_sdk10(self, block: int, results: list[UwbMeasurement]) -> str:
         """One SDK 1.0 JSON line (with its CR LF)."""
         parts = []
@@ -201,8 +217,7 @@ class QorvoEmulator:
                 continue
             fields = [f'"Addr":"{m.tag}"', '"Status":"Ok"', f'"D_cm":{int(round(m.range_m * 100.0))}']
             if m.aoa_rad is not None:
-                pdoa = m.pdoa_rad if m.pdoa_rad is not None else _ideal_pdoa_rad(m.aoa_rad)
-                fields.append(f'"LPDoA_deg":{_fmt2(math.degrees(pdoa))}')
+                fields.append(f'"LPDoA_deg":{_fmt2(self._pdoa_deg(m))}')
                 fields.append(f'"LAoA_deg":{_fmt2(max(-90.0, min(90.0, math.degrees(m.aoa_rad))))}')
                 fields.append(f'"LFoM":{m.fom if m.fom else 100}')
             else:
@@ -224,8 +239,7 @@ class QorvoEmulator:
             if m.status == "ok" and m.range_m is not None:
                 fields = [f"mac_address={m.tag}", 'status="SUCCESS"', f"distance[cm]={int(round(m.range_m * 100.0))}"]
                 if m.aoa_rad is not None:
-                    pdoa = m.pdoa_rad if m.pdoa_rad is not None else _ideal_pdoa_rad(m.aoa_rad)
-                    fields.append(f"loc_az_pdoa={_fmt2(math.degrees(pdoa))}")
+                    fields.append(f"loc_az_pdoa={_fmt2(self._pdoa_deg(m))}")
                     fields.append(f"loc_az={_fmt2(max(-90.0, min(90.0, math.degrees(m.aoa_rad))))}")
                 if m.elevation_rad is not None:
                     fields.append(f"loc_el={_fmt2(math.degrees(m.elevation_rad))}")
