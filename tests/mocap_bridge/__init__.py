@@ -1,0 +1,1 @@
+"""Tests of the mocap bridge and the fake QTM server."""
