@@ -269,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     summary["completed"] = bool(ended.is_set())
     summary["run_dir"] = str(out)
     write_run_folder(out, sc.to_dict(), summary, [m], traces, spec, source=f"uwbf sim ({'device' if args.devices else 'bus'} level, speed {speed:g}, real processes)",
-                     figures=not args.no_figures, extra={"children": {c.name: c.proc.returncode for c in children}})
+                     figures=not args.no_figures, extra={"children": {c.name: {"pid": c.proc.pid, "exit": c.proc.returncode} for c in children}})
     print(f"run folder: {out}", file=sys.stderr)
     if args.json:
         sys.stdout.write(json.dumps(_clean(summary)) + "\n")

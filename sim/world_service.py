@@ -10,8 +10,11 @@ a follower is alive (its liveliness token), the world does not step beyond ``max
 stamp of the latest follower/status (the follower publishes one on every 10 Hz tick of sim time, so the
 bound must exceed 0.1 s). A bounded lead rather than a strict lockstep: the follower needs no extra
 protocol (it only follows the clock), messages keep flowing as on hardware, and the world waits only when
-the follower really lags (a slow host, a GC pause). If no status comes for ``lead_timeout_s`` of wall time
-while the token is held, the world goes on and warns (a hung follower must not freeze the simulation).
+the follower really lags (a slow host, a GC pause). The follower's time is the newest stamp of its status
+and setpoint samples; as those travel best-effort, a lost sample could stall the world (the follower cannot
+tick before the clock passes its next tick), so after 0.25 s of wall time without news the bound moves on
+by one tick. If the follower makes no progress for ``lead_timeout_s`` of wall time while its token is held,
+the world goes on and warns (a hung follower must not freeze the simulation).
 With ``--wait-follower-s S`` the world holds t = 0 (publishing the clock) until a follower is alive, so the
 follower sees the scenario from its start. The world stops at the scenario's duration and publishes
 SimClock running = false.
@@ -44,18 +47,29 @@ class Settings(CommonSettings, kw_only=True):
     duration_s: Annotated[float, msgspec.Meta(gt=0, description="override the scenario's duration, s")] | None = None
     speed: Annotated[float, msgspec.Meta(ge=0.0, le=10000.0, description="times faster than real time (0: unpaced, lead-bound)")] = 1.0
     max_lead_s: Annotated[float, msgspec.Meta(gt=0.1, le=10.0, description="max sim time ahead of the latest follower/status, s")] = 0.15
-    lead_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0, description="wall time to wait for a lagging follower, s")] = 2.0
+    lead_timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0, description="wall time to wait for a follower that makes no progress at all, s")] = 10.0
+    lead_nudge_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0, description="wall time without news from the follower after which the bound moves on by one tick (0: never), s")] = 0.25
     wait_follower_s: Annotated[float, msgspec.Meta(ge=0.0, le=600.0, description="hold t=0 until a follower is alive, up to this wall time, s")] = 0.0
     state_rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=100.0, description="vehicle/state and truth rate, Hz of sim time")] = 50.0
 
 
 class FollowerWatch:
-    """Liveliness of the follower and the stamp of its latest status (thread-safe)."""
+    """Liveliness of the follower and how far its time has got (thread-safe).
 
-    def __init__(self) -> None:
+    The follower's time is the newest stamp of its follower/status or vehicle/setpoint samples (two streams,
+    so that one dropped sample does not stall the world). If nothing new arrives for ``nudge_s`` of wall time
+    while the world waits, the bound moves on by one follower tick (``tick_s``), as if the sample were lost
+    (the follower cannot tick again until the clock passes its next tick time); a new stamp resets that.
+    """
+
+    def __init__(self, tick_s: float = 0.1, nudge_s: float = 0.25) -> None:
         self.cond = threading.Condition()
         self.alive = False
         self.last_stamp: float | None = None
+        self.extra_s = 0.0
+        self.tick_s = tick_s
+        self.nudge_s = nudge_s
+        self.nudges = 0
 
     def on_token(self, sample) -> None:
         import zenoh
@@ -64,24 +78,36 @@ class FollowerWatch:
             self.alive = sample.kind == zenoh.SampleKind.PUT
             self.cond.notify_all()
 
-    def on_status(self, rec) -> None:
+    def on_stamp(self, rec) -> None:
         with self.cond:
             if self.last_stamp is None or rec.msg.stamp > self.last_stamp:
                 self.last_stamp = rec.msg.stamp
+                self.extra_s = 0.0
             self.cond.notify_all()
 
+    def allows(self, t_next: float, max_lead_s: float) -> bool:
+        """True if the world may step to ``t_next`` now (no live follower, or within the bound)."""
+        if not self.alive:
+            return True
+        return self.last_stamp is not None and t_next <= self.last_stamp + max_lead_s + self.extra_s + 1e-9
+
     def wait_lead(self, t_next: float, max_lead_s: float, timeout_s: float, stop: threading.Event) -> bool:
-        """Blocks while a live follower's latest status is more than ``max_lead_s`` behind ``t_next``.
-        Returns False if it gave up after ``timeout_s`` of wall time (the follower lags or hangs)."""
-        deadline = time.monotonic() + timeout_s
+        """Blocks while a live follower's time is more than ``max_lead_s`` behind ``t_next``. Returns False if
+        it gave up after ``timeout_s`` of wall time without any progress of the follower."""
+        now = time.monotonic()
+        deadline = now + timeout_s
+        nudge_at = now + (self.nudge_s if self.nudge_s > 0 else timeout_s)
         with self.cond:
-            while self.alive and not stop.is_set():
-                if self.last_stamp is not None and t_next <= self.last_stamp + max_lead_s + 1e-9:
-                    return True
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
+            while not stop.is_set() and not self.allows(t_next, max_lead_s):
+                now = time.monotonic()
+                if now >= deadline:
                     return False
-                self.cond.wait(min(remaining, 0.05))
+                if self.nudge_s > 0 and now >= nudge_at and self.last_stamp is not None:
+                    self.extra_s += self.tick_s
+                    self.nudges += 1
+                    nudge_at = now + (self.nudge_s if self.nudge_s > 0 else timeout_s)
+                    continue
+                self.cond.wait(min(deadline, nudge_at) - now)
         return True
 
 
@@ -100,8 +126,9 @@ def body(ctx: ServiceContext, sc) -> None:
     p_tt = bus.publisher("truth/target")
     q_sp = bus.queue("vehicle/setpoint", maxlen=100)
     q_cmd = bus.queue("vehicle/command", maxlen=100)
-    watch = FollowerWatch()
-    bus.subscribe("follower/status", watch.on_status)
+    watch = FollowerWatch(nudge_s=s.lead_nudge_s)
+    bus.subscribe("follower/status", watch.on_stamp)
+    bus.subscribe("vehicle/setpoint", watch.on_stamp)
     live_sub = ctx.session.liveliness().declare_subscriber(alive_key(s.vehicle, "follower"), watch.on_token, history=True)
     ctx.health.update({"scenario": sc.name, "seed": world.seed, "speed": s.speed})
     speed = s.speed
@@ -132,7 +159,7 @@ def body(ctx: ServiceContext, sc) -> None:
                     ctx.stop.wait(ahead)
                 elif ahead < -0.25:  # we fell behind (waited on the follower): re-anchor, do not rush
                     wall0, sim0 = time.monotonic(), world.t
-            if watch.alive and not (watch.last_stamp is not None and t_next <= watch.last_stamp + s.max_lead_s):
+            if not watch.allows(t_next, s.max_lead_s):
                 lead_waits += 1
                 if not watch.wait_lead(t_next, s.max_lead_s, s.lead_timeout_s, ctx.stop):
                     lead_gaveups += 1
@@ -150,12 +177,12 @@ def body(ctx: ServiceContext, sc) -> None:
                 p_uwb.put(out.uwb)
             p_clock.put(SimClock(stamp=out.t, speed=speed, running=True))
             if world.n % 100 == 0:
-                ctx.health.update({"t_s": round(world.t, 3), "lead_waits": lead_waits, "lead_gaveups": lead_gaveups})
+                ctx.health.update({"t_s": round(world.t, 3), "lead_waits": lead_waits, "lead_nudges": watch.nudges, "lead_gaveups": lead_gaveups})
         if world.done:
             for _ in range(5):
                 p_clock.put(SimClock(stamp=world.t, speed=speed, running=False))
                 time.sleep(0.02)
-            ctx.log.info("scenario %s ended at t = %.2f s (lead waits %d, gave up %d)", sc.name, world.t, lead_waits, lead_gaveups)
+            ctx.log.info("scenario %s ended at t = %.2f s (lead waits %d, nudges %d, gave up %d)", sc.name, world.t, lead_waits, watch.nudges, lead_gaveups)
     finally:
         try:
             live_sub.undeclare()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 from schemas import FollowerStatus, SimClock, VehicleCommand
 from schemas.keys import SIM_CLOCK, alive_key
@@ -52,7 +53,7 @@ def test_world_never_leads_the_follower_by_more_than_max_lead(procs, router, bus
     status = bus.publisher("follower/status")
     try:
         procs.uwbf("sim-world", "--connect", router, "--scenario", "paper-sim", "--duration-s", "20", "--speed", "0",
-                   "--max-lead-s", "0.15", "--lead-timeout-s", "60", "--wait-follower-s", "30")
+                   "--max-lead-s", "0.15", "--lead-timeout-s", "60", "--lead-nudge-s", "0", "--wait-follower-s", "30")
         wait_for(lambda: got["clock"], 20, what="the sim clock")
         def reached(stamp):  # a follower repeats its status every tick; so do we until the world moves
             status.put(FollowerStatus(stamp=stamp, mode="follow"))
@@ -68,6 +69,22 @@ def test_world_never_leads_the_follower_by_more_than_max_lead(procs, router, bus
         token.undeclare()
     # the follower is gone: the world is free again and runs to its end
     wait_for(lambda: any(not c.running for c in got["clock"]), 30, what="the end once no follower is alive")
+
+
+def test_a_lost_status_only_delays_the_world(procs, router, bus, zsession):
+    """With nudging on (the default), a follower whose status stops is waited for 0.25 s per tick, not forever."""
+    got = _collect(bus)
+    token = zsession.liveliness().declare_token(alive_key("uav1", "follower"))
+    status = bus.publisher("follower/status")
+    try:
+        procs.uwbf("sim-world", "--connect", router, "--scenario", "paper-sim", "--duration-s", "20", "--speed", "0", "--wait-follower-s", "30")
+        wait_for(lambda: got["clock"], 20, what="the sim clock")
+        wait_for(lambda: status.put(FollowerStatus(stamp=0.5, mode="follow")) or max(c.stamp for c in got["clock"]) >= 0.65 - 1e-6, 20, interval_s=0.1)
+        t0 = time.monotonic()
+        wait_for(lambda: max(c.stamp for c in got["clock"]) >= 1.05 - 1e-6, 20, what="nudges past the silent follower")
+        assert time.monotonic() - t0 > 0.8  # about 0.25 s of wall time per 0.1 s tick: it did wait
+    finally:
+        token.undeclare()
 
 
 def test_bad_scenario_exits_2(procs):

@@ -1,0 +1,63 @@
+"""`uwbf sim` through real processes agrees with `uwbf evaluate` on the same scenario and seed, and stops
+every process it started (at the scenario's end, and on Ctrl-C)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+from sim.evaluate import run_scenario
+from tests.conftest import wait_for
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    # a zombie is gone for our purposes only if it has been reaped; the launcher waits on its children
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return "zombie" in fh.read()
+    except OSError:
+        return True
+
+
+def test_sim_speed_5_agrees_with_evaluate(procs, tmp_path):
+    out = tmp_path / "run"
+    p = procs.uwbf("sim", "--scenario", "paper-sim", "--speed", "5", "--seed", "1", "--viewer", "none", "--out", str(out), "--json", "--quiet", "--no-figures")
+    stdout, stderr = p.communicate(timeout=120)
+    assert p.returncode == 0, stderr[-3000:]
+    lines = [ln for ln in stdout.splitlines() if ln.strip()]
+    assert len(lines) == 1
+    bus_run = json.loads(lines[0])
+    assert bus_run["completed"] and bus_run["sim_end_s"] == 95.0
+    ref = run_scenario("paper-sim", 1).metrics
+    got = {k: v["worst"] for k, v in bus_run.items() if isinstance(v, dict) and "worst" in v}
+    assert abs(got["range_err_rms_m"] - ref["range_err_rms_m"]) <= 0.15 * ref["range_err_rms_m"], (got, ref)
+    assert abs(got["loc_err_rms_m"] - ref["loc_err_rms_m"]) <= 0.02, (got, ref)
+    assert bus_run["mode_sequence"] == ref["mode_sequence"] == ["idle", "arming", "takeoff", "follow"]
+    assert got["hover_events"] == 0 and got["land_events"] == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["source"].startswith("uwbf sim (bus level")
+    assert (out / "report.md").is_file() and (out / "logs" / "follower.log").is_file()
+    for name, child in doc["children"].items():
+        assert child["exit"] is not None and _gone(child["pid"]), name
+
+
+def test_ctrl_c_stops_every_process(procs, tmp_path):
+    out = tmp_path / "run"
+    p = procs.uwbf("sim", "--scenario", "paper-sim", "--speed", "2", "--viewer", "none", "--out", str(out), "--no-figures")
+    wait_for(lambda: (out / "logs" / "follower.log").is_file() and "takeoff" in (out / "logs" / "follower.log").read_text(), 60,
+             interval_s=0.2, what="the follower to take off")
+    os.kill(p.pid, signal.SIGINT)
+    t0 = time.monotonic()
+    rc = p.wait(30)
+    assert rc == 130 and time.monotonic() - t0 < 20
+    doc = json.loads((out / "metrics.json").read_text())  # a partial run folder is still written
+    assert set(doc["children"]) >= {"router", "follower", "sim-world"}
+    for name, child in doc["children"].items():
+        assert _gone(child["pid"]), name
+    assert not doc["summary"]["completed"]
