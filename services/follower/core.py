@@ -58,6 +58,11 @@ class _Pending:
     sent_at: float
 
 
+def _airborne(v: VehicleState) -> bool:
+    """The flight controller says the vehicle is off the ground (landed states in_air, takeoff, landing)."""
+    return v.landed_state in ("in_air", "takeoff", "landing")
+
+
 def _float_ok(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e9
 
@@ -155,13 +160,13 @@ class FollowerCore:
             if msg.armed:
                 self._armed_seen = True
             elif self._armed_seen:
-                if msg.landed_state == "in_air":
+                if _airborne(msg):
                     self._to_pilot("vehicle disarmed in the air without the follower asking", now)
                 else:
                     self._stop_streaming()
                     self._goto("done", "vehicle disarmed on the ground without the follower asking")
                 return self._out
-        if self.mode == "landing" and not msg.armed and msg.landed_state != "in_air":
+        if self.mode == "landing" and not msg.armed and not _airborne(msg):
             self._stop_streaming()
             self._pending = None
             self._retry_at = None
@@ -394,13 +399,13 @@ class FollowerCore:
             v = self.vehicle
             z = -self.config.flight_height_m
             if self.mode in ("arming", "takeoff") and v is not None:
-                z = v.z_m  # stop the climb where it is
+                z = min(max(v.z_m, -self.config.geofence_ceiling_m), 0.0)  # stop the climb where it is
             self._set_target(vx=0.0, vy=0.0, z=z, yaw=v.yaw_rad if v is not None else (self._yaw_emitted or 0.0))
             self._goto("hold", f"hold from {source}: hovering")
             self._emit(now)
             return
         v = self.vehicle
-        if self.mode == "landing" and v is not None and (v.armed or v.landed_state == "in_air"):
+        if self.mode == "landing" and v is not None and (v.armed or _airborne(v)):
             self._stop_streaming()
             self._send("hold", now)
             self._goto("hold", f"hold from {source}: landing stopped, flight controller asked to hold")
@@ -414,7 +419,7 @@ class FollowerCore:
         self._attempts.pop("land", None)
         self.controller.reset()
         v = self.vehicle
-        flying = v is not None and (v.armed or v.landed_state == "in_air")
+        flying = v is not None and (v.armed or _airborne(v))
         # after the arm was accepted the state may not show it yet: a follower flying the vehicle lands it
         flying = flying or (v is not None and self._streaming and self.mode in ("takeoff", "follow", "hover", "hold"))
         if not flying:
