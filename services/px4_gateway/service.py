@@ -92,6 +92,7 @@ class Link:
         self.sysid = sysid
         self.compid = compid
         self.log = log
+        self.warn = RateLimitedLog(log)
         self.lock = threading.Lock()
         self.conn = None
         self.opens = 0
@@ -101,7 +102,7 @@ class Link:
         try:
             conn = open_link(self.url, self.sysid, self.compid)
         except Exception as exc:  # serial.SerialException, OSError ...
-            self.log.warning("cannot open %s: %s", self.url.mavutil_device(), exc)
+            self.warn.warn("open", "cannot open %s: %s (retrying)", self.url.mavutil_device(), exc)
             return False
         with self.lock:
             self.conn = conn
