@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import math
+import re
 from dataclasses import dataclass, field
 
 from schemas.uwb import UwbMeasurement
@@ -21,6 +22,7 @@ from services.uwb_driver.reports import BlockReport, DeviceEvent, ParseError, Re
 
 Item = UwbMeasurement | Reply | DeviceEvent
 _DEG = math.pi / 180.0
+_CONTROL = re.compile(r"[\x00-\x08\x0a-\x1f\x7f]")
 
 
 @dataclass
@@ -120,7 +122,7 @@ class ReportParser:
         except UnicodeDecodeError:
             self._abandon_open()
             raise ParseError("garbage", "not UTF-8") from None
-        if any(ord(c) < 32 and c != "\t" for c in text) or "\x7f" in text:
+        if _CONTROL.search(text):
             self._abandon_open()
             raise ParseError("garbage", "control characters")
         s = text.strip()
