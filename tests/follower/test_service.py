@@ -123,7 +123,8 @@ def test_service_publishes_what_the_core_computes(procs, router, bus, zsession):
     assert "rejected uwb sample" in err and "0x0bad" in err
 
 
-def test_sigterm_exits_zero_within_two_seconds_and_second_instance_refused(procs, router, bus):
+def test_single_instance_operator_start_and_sigterm(procs, router, bus):
+    """A second follower is refused; idle until `uwbf control start`; SIGTERM exits 0 within 2 s."""
     statuses = bus.queue("follower/status")
     first = procs.uwbf("follower", "--connect", router)
     wait_for(lambda: statuses.get(timeout=0.2) is not None, timeout_s=20, what="the first follower's status")
@@ -134,6 +135,33 @@ def test_sigterm_exits_zero_within_two_seconds_and_second_instance_refused(procs
     assert first.poll() is None  # the first one is unharmed
     st = statuses.get(timeout=2.0)
     assert st is not None and st.msg.mode == "idle"  # no auto start: a real drone never arms because a process started
+    # live vehicle and fresh UWB: still idle until the operator's `uwbf control start`
+    pub_state, pub_uwb = bus.publisher("vehicle/state"), bus.publisher("uwb/measurement")
+    setpoints = bus.queue("vehicle/setpoint")
+
+    def feed() -> None:
+        now = time.time()
+        pub_state.put(VehicleState(stamp=now, x_m=0.0, y_m=0.0, z_m=0.0, vx_m_s=0.0, vy_m_s=0.0, vz_m_s=0.0, landed_state="on_ground"))
+        feed.block += 1
+        pub_uwb.put(UwbMeasurement(stamp=now, block=feed.block, range_m=2.0, aoa_rad=0.0))
+
+    feed.block = 0
+    for _ in range(5):
+        feed()
+        time.sleep(0.1)
+    statuses.drain()
+    feed()
+    assert wait_for(lambda: statuses.get(timeout=0.2), timeout_s=3).msg.mode == "idle" and len(setpoints) == 0
+    ctl = procs.uwbf("control", "start", "--connect", router)
+    assert ctl.wait(timeout=20) == 0
+
+    def arming() -> bool:
+        feed()
+        rec = statuses.get(timeout=0.1)
+        return rec is not None and rec.msg.mode == "arming"
+
+    wait_for(arming, timeout_s=10, what="arming after `uwbf control start`")
+    wait_for(lambda: len(setpoints) > 0, timeout_s=3, what="the setpoint stream")
     t0 = time.monotonic()
     first.send_signal(signal.SIGTERM)
     first.wait(timeout=5)
