@@ -2,7 +2,7 @@
 
 What it does, as real PX4 (shared/reference/px4-mavlink.md, px4-sih-response.md): HEARTBEAT 1 Hz (autopilot
 12, type 2, PX4 custom_mode / base_mode / system_status from the model); a COMMAND_ACK for every COMMAND_LONG
-(the model's acks, so PX4's double ack comes through); the model's status texts as STATUSTEXT (only after a
+(the model's acks, so PX4's double ack comes through); the model's status_text events as STATUSTEXT (only after a
 GCS-type HEARTBEAT from the peer, split in 50-character chunks); offboard setpoints into the model (the
 proof of life; the model runs the offboard-loss failsafe); telemetry at PX4's default rates, changed by
 SET_MESSAGE_INTERVAL; GLOBAL_POSITION_INT and HOME_POSITION from a configured origin; AUTOPILOT_VERSION;
@@ -291,12 +291,9 @@ class MavlinkVehicleEmulator:
         self.commands.append((t, cmd, list(acks)))
 
     def _model_command(self, t: float, action: str) -> list[int]:
+        """Runs a command on the model; its STATUSTEXTs come from the model's status_text events."""
         outcome = self.vehicle.command(t, action)
-        acks = list(getattr(outcome, "acks", None) or [RESULT_CODES.get(outcome.result, 4)])
-        reason = getattr(outcome, "reason", "") or ""
-        if reason:
-            self._pending_reasons.append((t, reason, outcome.result))
-        return acks
+        return list(getattr(outcome, "acks", None) or [RESULT_CODES.get(outcome.result, 4)])
 
     def _set_mode(self, t: float, msg) -> list[int]:
         main, sub = int(msg.param2), int(msg.param3)
@@ -390,11 +387,9 @@ class MavlinkVehicleEmulator:
         if events is None:
             events = self.vehicle.drain_events() if self.drain else []
         texts: list[tuple[int, str]] = []
-        for ev in events:
-            if ev.kind in ("status_text", "failsafe") and ev.text:
-                sev = ev.severity if ev.severity is not None else (2 if ev.kind == "failsafe" else 6)
-                if (sev, ev.text) not in texts:
-                    texts.append((sev, ev.text))
+        for ev in events:  # PX4 says only its status texts ("Failsafe activated" is one); modes are in the HEARTBEAT
+            if ev.kind == "status_text" and ev.text:
+                texts.append((ev.severity if ev.severity is not None else 6, ev.text))
         for _, reason, result in self._pending_reasons:
             if not any(reason == txt for _, txt in texts):
                 texts.append((6 if result == "accepted" else 2, reason))

@@ -112,7 +112,14 @@ def result_of(rig, cid, timeout_s=6.0):
     return rig.wait_event(lambda e: e.kind == "command_result" and e.command_id == cid, timeout_s, what=f"result of command {cid}")
 
 
-def test_session_commands_setpoints_failsafe(rig_factory, bus):
+def _health(zsession):
+    import json
+
+    replies = list(zsession.get("uwbf/uav1/health/px4-gateway", timeout=2.0))
+    return json.loads(replies[0].ok.payload.to_bytes()) if replies and replies[0].ok is not None else None
+
+
+def test_session_commands_setpoints_failsafe(rig_factory, bus, zsession):
     rig = rig_factory("--environment", "indoor")
     st = rig.wait_state(lambda s: s.link_ok, 15, "first state")
     assert st.flight_mode == "AUTO.LOITER" and not st.armed and st.landed_state == "on_ground"
@@ -172,6 +179,9 @@ def test_session_commands_setpoints_failsafe(rig_factory, bus):
     with rig.emu.lock:
         t_now = rig.emu.t
     assert t_now - log[-1][0] >= delay - 0.3
+    h = _health(zsession)
+    assert h["link_ok"] and h["mode"] == "POSCTL" and h["setpoints_refused"] >= 1 and h["setpoints_forwarded"] >= 10
+    assert h["params"]["COM_OBL_RC_ACT"] == 0 and h["vision_forwarded"] == 1 and h["command_results"]["accepted"] >= 2
 
 
 def test_link_loss_and_reconnect_with_parameter_recheck(rig_factory):
@@ -193,19 +203,21 @@ def test_link_loss_and_reconnect_with_parameter_recheck(rig_factory):
     assert ev.text.startswith("parameters ok") and "COM_OBL_RC_ACT=4" in ev.text
 
 
-def test_command_retransmission_and_timeout(rig_factory, bus):
-    """A flight controller that never acks: resend every retry_s with confirmation 0, 1, 2, then timeout."""
+def test_command_retransmission_timeout_and_modes_on_the_wire(rig_factory, bus):
+    """A flight controller that never acks: resend every retry_s with confirmation 0, 1, 2, then timeout.
+    Its HEARTBEAT then walks through main and sub modes, unknown ones included."""
     rig = rig_factory("--command-retry-s", "0.3", "--command-attempts", "3", "--no-check-params", "--no-request-rates", emulator=False)
     from pymavlink import mavutil
 
     px4 = mavutil.mavlink_connection(f"udpout:127.0.0.1:{rig.port}", source_system=1, source_component=1)
     try:
         stop = threading.Event()
+        mode = [0x03040000]
 
         def beat():
             while not stop.is_set():
-                px4.mav.heartbeat_send(2, 12, 0x1D, 0x03040000, 3)
-                stop.wait(0.2)
+                px4.mav.heartbeat_send(2, 12, 0x1D, mode[0], 3)
+                stop.wait(0.05)
 
         threading.Thread(target=beat, daemon=True).start()
         rig.wait_event(lambda e: e.kind == "link", 10, "link up")
@@ -221,6 +233,11 @@ def test_command_retransmission_and_timeout(rig_factory, bus):
         assert (seen[0].target_system, seen[0].target_component) == (1, 1) and seen[0].get_srcSystem() == 245
         res = result_of(rig, 42, 3)
         assert res.result == "timeout" and "3 attempts" in res.text
+        wire = [(0x08040000, "AUTO.FOLLOW_TARGET"), (0x01030000, "POSCTL.ORBIT"), (0x000A0000, "TERMINATION"),
+                (0x0F040000, "AUTO.EXTERNAL5"), (0x000B0000, "UNKNOWN(11,0)"), (0x13040000, "UNKNOWN(4,19)"), (0x00070000, "STABILIZED")]
+        for custom, name in wire:
+            mode[0] = custom
+            rig.wait_event(lambda e: e.kind == "mode_change" and e.text == name, 3, what=name)
         stop.set()
     finally:
         px4.close()
