@@ -4,7 +4,9 @@ Publishes uwb/measurement (10 Hz), vehicle/state, truth/vehicle, truth/target (5
 uwbf/@sim/clock (every 0.01 s step, 100 Hz of sim time); consumes vehicle/setpoint and vehicle/command
 (each command's result goes out as vehicle/event kind command_result with the command's id).
 
-Pacing: ``--speed K`` runs the world K times faster than real time (0: as fast as the lead allows); every
+Every sample of the world is published with Zenoh's BLOCK congestion control: under load the world slows
+down rather than dropping UWB blocks or states (which would make a follower hover for "stale" data that
+exists only because of the host's load). Pacing: ``--speed K`` runs the world K times faster than real time (0: as fast as the lead allows); every
 other service runs on ``--clock sim``. So that the world never outruns them it keeps a *bounded lead*: once
 a follower is alive (its liveliness token), the world does not step beyond ``max_lead_s`` (0.15 s) past the
 stamp of the latest follower/status (the follower publishes one on every 10 Hz tick of sim time, so the
@@ -31,7 +33,7 @@ import msgspec
 
 from schemas import SimClock
 from schemas.keys import SIM_CLOCK, alive_key
-from services.runtime import CommonSettings, ServiceContext, load_settings, run_service
+from services.runtime import Bus, CommonSettings, Publisher, ServiceContext, load_settings, run_service
 from sim.scenarios import ScenarioError
 
 NAME = "sim-world"
@@ -111,6 +113,28 @@ class FollowerWatch:
         return True
 
 
+class BlockingPublisher(Publisher):
+    """A publisher whose samples are never dropped under congestion (Zenoh BLOCK): the simulated world waits
+    for the bus instead of losing UWB blocks or states under load, as sim time is its own to hold back."""
+
+    def __init__(self, bus: Bus, topic_or_key: str, msg_type: type | None = None) -> None:  # noqa: D107
+        import zenoh
+
+        from schemas.codec import encoding_for
+
+        key = bus.key(topic_or_key)
+        self._bus = bus
+        self.key = key
+        self.msg_type = msg_type or bus._type_of(key, None)
+        self._pub = bus.session.declare_publisher(
+            key,
+            encoding=zenoh.Encoding(encoding_for(self.msg_type, bus.fmt)),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            express=True,
+        )
+        bus._pubs.append(self)
+
+
 def body(ctx: ServiceContext, sc) -> None:
     from sim.world import World, follower_config
 
@@ -118,12 +142,12 @@ def body(ctx: ServiceContext, sc) -> None:
     fcfg = follower_config(sc)
     world = World(sc, s.seed, state_period_s=1.0 / s.state_rate_hz, follower_cfg=fcfg)
     bus = ctx.bus
-    p_clock = bus.publisher(SIM_CLOCK, SimClock)
-    p_uwb = bus.publisher("uwb/measurement")
-    p_state = bus.publisher("vehicle/state")
-    p_event = bus.publisher("vehicle/event")
-    p_tv = bus.publisher("truth/vehicle")
-    p_tt = bus.publisher("truth/target")
+    p_clock = BlockingPublisher(bus, SIM_CLOCK, SimClock)
+    p_uwb = BlockingPublisher(bus, "uwb/measurement")
+    p_state = BlockingPublisher(bus, "vehicle/state")
+    p_event = BlockingPublisher(bus, "vehicle/event")
+    p_tv = BlockingPublisher(bus, "truth/vehicle")
+    p_tt = BlockingPublisher(bus, "truth/target")
     q_sp = bus.queue("vehicle/setpoint", maxlen=100)
     q_cmd = bus.queue("vehicle/command", maxlen=100)
     watch = FollowerWatch(nudge_s=s.lead_nudge_s)
