@@ -1,0 +1,184 @@
+"""deploy/zenoh: authentication and access control of the drone and ground routers, on loopback.
+
+Each router runs as `uwbf router --zenoh-config <copy of the deploy config>` (same rules; only the listen
+endpoint and the dictionary path differ), each client opens its role's deploy/zenoh/clients/*.json5.
+A session always receives its own puts locally, so publisher and subscriber are separate sessions.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+import zenoh
+
+from schemas import FollowerControl, VehicleSetpoint
+from schemas.codec import encode, encoding_for
+from tests.conftest import free_port
+from tests.deploy.zenoh_deploy import anonymous_config, client_config, example_passwords_are_placeholders, open_client, start_router
+
+SETPOINT = "uwbf/uav1/vehicle/setpoint"
+CONTROL = "uwbf/uav1/follower/control"
+
+
+class Inbox:
+    def __init__(self, session: zenoh.Session, keyexpr: str = "uwbf/**") -> None:
+        self.items: list[tuple[str, bytes]] = []
+        self.cond = threading.Condition()
+        self.sub = session.declare_subscriber(keyexpr, self._on)
+
+    def _on(self, s: zenoh.Sample) -> None:
+        with self.cond:
+            self.items.append((str(s.key_expr), s.payload.to_bytes()))
+            self.cond.notify_all()
+
+    def wait_for(self, item, timeout_s: float = 5.0) -> bool:
+        deadline = time.monotonic() + timeout_s
+        with self.cond:
+            while item not in self.items:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self.cond.wait(left)
+            return True
+
+
+def _setpoint(source: str) -> bytes:
+    return encode(VehicleSetpoint(stamp=1.0, vx_m_s=0.5, vy_m_s=0.0, source=source))
+
+
+def _put(session, key, payload, msg_type):
+    pub = session.declare_publisher(key, encoding=zenoh.Encoding(encoding_for(msg_type)))
+    pub.put(payload)
+    pub.undeclare()
+
+
+def _publish_until_heard(session, inbox: Inbox, key: str, payload: bytes, msg_type, timeout_s: float = 8.0) -> bool:
+    """Puts repeatedly (routes take a moment to settle after connecting) until the inbox has it."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        _put(session, key, payload, msg_type)
+        if inbox.wait_for((key, payload), 0.3):
+            return True
+    return False
+
+
+@pytest.fixture
+def drone_router(procs, tmp_path):
+    return start_router(procs, "drone-router", tmp_path)
+
+
+def test_example_dictionaries_hold_only_placeholders():
+    assert example_passwords_are_placeholders()
+
+
+def test_no_or_wrong_credentials_cannot_connect(drone_router):
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(anonymous_config(drone_router)).close()
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(client_config("viewer", drone_router, password="not-the-password")).close()
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(client_config("viewer", drone_router, user="intruder", password="CHANGE-ME-viewer")).close()
+    # and the right credentials do connect (the refusals above are about credentials, not the router)
+    s = open_client("viewer", drone_router)
+    try:
+        assert list(s.info.routers_zid())
+    finally:
+        s.close()
+
+
+def test_only_the_follower_publishes_setpoints(drone_router):
+    follower = open_client("follower", drone_router)
+    viewer = open_client("viewer", drone_router)
+    watcher = open_client("recorder", drone_router)
+    try:
+        inbox = Inbox(watcher)
+        time.sleep(0.3)
+        from_viewer = _setpoint("viewer")
+        _put(viewer, SETPOINT, from_viewer, VehicleSetpoint)
+        # the follower's setpoint reaches the same subscriber ...
+        assert _publish_until_heard(follower, inbox, SETPOINT, _setpoint("follower"), VehicleSetpoint)
+        # ... the viewer's never does, also when sent after the routes are known
+        for _ in range(5):
+            _put(viewer, SETPOINT, from_viewer, VehicleSetpoint)
+        time.sleep(0.5)
+        assert (SETPOINT, from_viewer) not in inbox.items
+        assert all(key == SETPOINT for key, _ in inbox.items)
+    finally:
+        for s in (follower, viewer, watcher):
+            s.close()
+
+
+def test_only_follower_or_operator_send_control(drone_router):
+    operator = open_client("operator", drone_router)
+    viewer = open_client("viewer", drone_router)
+    driver = open_client("uwb-driver", drone_router)
+    follower = open_client("follower", drone_router)
+    try:
+        inbox = Inbox(follower, CONTROL)
+        time.sleep(0.3)
+        hold = encode(FollowerControl(stamp=2.0, action="hold", source="operator"))
+        land_by_viewer = encode(FollowerControl(stamp=3.0, action="land", source="viewer"))
+        land_by_driver = encode(FollowerControl(stamp=4.0, action="land", source="uwb-driver"))
+        assert _publish_until_heard(operator, inbox, CONTROL, hold, FollowerControl)
+        for _ in range(5):
+            _put(viewer, CONTROL, land_by_viewer, FollowerControl)
+            _put(driver, CONTROL, land_by_driver, FollowerControl)
+        time.sleep(0.5)
+        assert [p for _, p in inbox.items if p != hold] == []
+    finally:
+        for s in (operator, viewer, driver, follower):
+            s.close()
+
+
+def test_drone_and_ground_routers_authenticate_each_other_and_filter(procs, tmp_path):
+    """The ground router connects to the drone router with its credentials; the drone's samples reach a ground
+    viewer; a ground operator's request reaches the drone; nobody on the ground may publish a setpoint."""
+    drone = start_router(procs, "drone-router", tmp_path)
+    ground = start_router(procs, "ground-router", tmp_path, connect=drone)
+    follower = open_client("follower", drone)
+    drone_watch = open_client("recorder", drone)
+    g_viewer = open_client("viewer", ground)
+    g_operator = open_client("operator", ground)
+    try:
+        ground_inbox = Inbox(g_viewer)
+        drone_inbox = Inbox(drone_watch)
+        time.sleep(0.3)
+        assert _publish_until_heard(follower, ground_inbox, SETPOINT, _setpoint("follower"), VehicleSetpoint, timeout_s=15)
+        start = encode(FollowerControl(stamp=5.0, action="start"))
+        assert _publish_until_heard(g_operator, drone_inbox, CONTROL, start, FollowerControl)
+        by_operator = _setpoint("operator")
+        by_viewer = encode(FollowerControl(stamp=6.0, action="land", source="viewer"))
+        for _ in range(5):
+            _put(g_operator, SETPOINT, by_operator, VehicleSetpoint)
+            _put(g_viewer, CONTROL, by_viewer, FollowerControl)
+        time.sleep(0.7)
+        assert (SETPOINT, by_operator) not in drone_inbox.items
+        assert (CONTROL, by_viewer) not in drone_inbox.items
+    finally:
+        for s in (follower, drone_watch, g_viewer, g_operator):
+            s.close()
+
+
+def test_ground_router_with_a_wrong_password_is_refused_by_the_drone(procs, tmp_path):
+    drone = start_router(procs, "drone-router", tmp_path)
+    cfg_dir = tmp_path / "bad"
+    from tests.deploy.zenoh_deploy import router_config_copy
+
+    port = free_port()
+    cfg = router_config_copy("ground-router", cfg_dir, f"tcp/127.0.0.1:{port}", connect=drone)
+    cfg.write_text(cfg.read_text().replace('password: "CHANGE-ME-ground-router"', 'password: "guessed"'))
+    from tests.conftest import uwbf_cmd, wait_port
+
+    procs.start(uwbf_cmd("router", "--zenoh-config", str(cfg)))
+    wait_port(port)
+    ground = f"tcp/127.0.0.1:{port}"
+    follower = open_client("follower", drone)
+    g_viewer = open_client("viewer", ground)
+    try:
+        inbox = Inbox(g_viewer)
+        assert not _publish_until_heard(follower, inbox, SETPOINT, _setpoint("follower"), VehicleSetpoint, timeout_s=3)
+    finally:
+        follower.close()
+        g_viewer.close()
