@@ -84,8 +84,10 @@ class Driver:
         self.warn = RateLimitedLog(ctx.log)
         self.pub = ctx.bus.publisher("uwb/measurement")
         self.tag = self.s.tag_filter
-        self.reconnects = 0
+        self.reconnects = 0  # successful re-opens after the port was lost
+        self.open_attempts = 0
         self.setups = 0
+        self.state = "disconnected"  # "disconnected", "setting_up", "running"
         self.published = 0
         self.other_tags = 0
         self.invalid_out = 0
@@ -104,7 +106,9 @@ class Driver:
                 "port": self.s.port,
                 "firmware": self.s.firmware,
                 "connected": self.connected,
+                "state": self.state,
                 "reconnects": self.reconnects,
+                "open_attempts": self.open_attempts,
                 "setups": self.setups,
                 "lines": st.lines,
                 "bad_lines": st.bad_lines,
@@ -144,21 +148,23 @@ class Driver:
                 self._error(f"refused to publish an invalid sample: {exc}")
         elif isinstance(item, DeviceEvent):
             self.last_event = f"{item.kind}: {item.text}"
-            if item.kind == "session_stopped" and self.s.setup:
+            stopped = item.kind == "session_stopped" or (item.kind == "session_status" and "DEINIT" in item.text.upper())
+            if stopped and self.s.setup:
                 self.ctx.log.warning("the device stopped its session (%s): setting it up again", item.text)
                 self._need_setup = True
 
     # --- the loop ---------------------------------------------------------------------------------------
     def run(self) -> None:
         backoff = self.s.reconnect_min_s
-        first = True
+        opened_before = False
         while not self.ctx.stop.is_set():
-            if not first:
-                self.reconnects += 1
-            first = False
             link = None
+            self.open_attempts += 1
             try:
                 link = SerialLink(self.s.port, self.s.baud)
+                if opened_before:
+                    self.reconnects += 1
+                opened_before = True
                 self.connected = True
                 self.ctx.log.info("opened %s at %d baud", self.s.port, self.s.baud)
                 self.parser.reset()
@@ -175,6 +181,7 @@ class Driver:
                 if link is not None:
                     link.close()
                 self.connected = False
+                self.state = "disconnected"
                 self._update_health()
             if self.ctx.stop.wait(backoff):
                 break
@@ -182,6 +189,8 @@ class Driver:
 
     def _set_up(self, link: SerialLink) -> None:
         self._need_setup = False
+        self.state = "setting_up"
+        self._update_health()
         if self.s.setup:
             steps = self.s.steps()
             run_setup(link, self.parser, steps, self.ctx.now, self.ctx.stop, self.s.reply_timeout_s)
@@ -190,6 +199,7 @@ class Driver:
             self.ctx.log.info("device set up (%s)", "; ".join(s.command for s in steps))
         self._last_report = time.monotonic()
         self.last_error = ""
+        self.state = "running"
         self._update_health()
 
     def _read(self, link: SerialLink) -> None:

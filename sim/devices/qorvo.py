@@ -254,6 +254,17 @@ class QorvoEmulator:
             lines[0] += "}"
         return "\r\n".join(lines) + "\r\n"
 
+    def stop_session(self, reason: str = "Max attempts") -> None:
+        """The firmware ending its session by itself (e.g. too many failed attempts): a notice, then idle."""
+        if not self.running:
+            return
+        self.running = False
+        self.role = None
+        if self.generation == "1.0":
+            self._print(f'{{"Session Stopped":"{reason}"}}')
+        else:
+            self._print(f'SESSION_STATUS_NTF: {{state="DEINIT", reason="{reason}"}}')
+
     # --- input: commands --------------------------------------------------------------------------------
     def _reader(self) -> None:
         while not self._stop.is_set():

@@ -229,3 +229,46 @@ def test_bad_setting_exits_2_naming_it(link):
     assert p.returncode == 2 and "firmware" in p.stderr
     p = subprocess.run(uwbf_cmd("uwb-driver", "--port", link, "--pavrg", "0"), capture_output=True, text=True, timeout=30)
     assert p.returncode == 2 and "pavrg" in p.stderr
+
+
+@pytest.mark.parametrize("generation", ["1.0", "1.1"])
+def test_device_ending_its_session_is_set_up_again(generation, procs, router, bus, link):
+    q = bus.queue("uwb/measurement")
+    with QorvoEmulator(link, generation) as emu:
+        drv = start_driver(procs, router, link, "--firmware", generation)
+        wait_for(lambda: emu.running, 15, what="INITF")
+        assert feed_until(emu, q, lambda i: UwbMeasurement(stamp=0, block=i, range_m=1.0), 1)
+        emu.stop_session("Max attempts")
+        wait_for(lambda: emu.running and emu.commands.count("STOP") == 2, 10, what="set-up after the session ended")
+        assert feed_until(emu, q, lambda i: UwbMeasurement(stamp=0, block=100 + i, range_m=1.0), 1)
+        assert "Max attempts" in health(bus.session)["last_event"]
+        stop(drv)
+
+
+def test_silent_device_is_set_up_again(procs, router, bus, link):
+    with QorvoEmulator(link, "1.0") as emu:
+        drv = start_driver(procs, router, link, "--silence-s", "0.5")
+        wait_for(lambda: emu.running, 15, what="INITF")
+        # nothing is fed: after 0.5 s without a report the driver sets the device up again
+        wait_for(lambda: emu.commands.count("INITF 4 2400 100") >= 2, 10, what="second INITF")
+        h = health(bus.session)
+        assert h["setups"] >= 2 and h["connected"] is True
+        stop(drv)
+
+
+def test_uwbf_status_shows_the_driver_health(procs, router, bus, link):
+    q = bus.queue("uwb/measurement")
+    with QorvoEmulator(link, "1.0") as emu:
+        drv = start_driver(procs, router, link)
+        wait_for(lambda: emu.running, 15, what="INITF")
+        feed_until(emu, q, lambda i: UwbMeasurement(stamp=0, block=i, range_m=1.0), 2)
+        emu.write_raw(b"garbage\r\n")
+        time.sleep(0.3)
+        p = subprocess.run(uwbf_cmd("status", "--connect", router, "--json", "--window", "0.5"), capture_output=True, text=True, timeout=30)
+        assert p.returncode == 0, p.stderr
+        report = json.loads(p.stdout.strip().splitlines()[-1])
+        assert "uwb-driver" in report["vehicles"]["uav1"]["services"]
+        h = report["health"]["uwbf/uav1/health/uwb-driver"]
+        assert h["connected"] is True and h["state"] == "running" and h["lines"] >= 2 and h["bad_lines"] >= 1
+        assert h["port"] == link
+        stop(drv)
