@@ -172,7 +172,8 @@ class Gateway:
         self.pub_state = ctx.bus.publisher("vehicle/state")
         self.pub_event = ctx.bus.publisher("vehicle/event")
         self.counts = {"setpoints_forwarded": 0, "setpoints_refused": 0, "setpoints_no_link": 0, "commands": 0,
-                       "command_sends": 0, "vision_forwarded": 0, "gcs_to_fc": 0, "fc_to_gcs": 0, "link_losses": 0}
+                       "command_sends": 0, "vision_forwarded": 0, "gcs_to_fc": 0, "fc_to_gcs": 0, "link_losses": 0,
+                       "bad_data": 0}
         self.results: dict[str, int] = {}
         self._refuse_last = 0.0
         self._refuse_held = 0
@@ -288,7 +289,8 @@ class Gateway:
     def handle(self, msg) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
-            self.warn.warn("bad-data", "bad MAVLink data on the flight-controller link")
+            self.counts["bad_data"] += 1
+            self.warn.warn("bad-data", "bad MAVLink data on the flight-controller link (%d so far)", self.counts["bad_data"])
             return
         if self.gcs:
             buf = msg.get_msgbuf()
@@ -404,6 +406,11 @@ class Gateway:
     def run(self) -> None:
         s = self.s
         ctx = self.ctx
+        if s.heartbeat_type != 6:
+            self.log.warning("heartbeat_type %d is not MAV_TYPE_GCS (6): PX4 may send no STATUSTEXT on this link, so "
+                             "command results will come without their reasons", s.heartbeat_type)
+        self.log.info("link %s, setpoint limits %s, environment %s (vision expected: %s)", s.mavlink, self.limits,
+                      s.environment, self.expect_vision)
         ctx.bus.subscribe("vehicle/setpoint", self.on_setpoint)
         ctx.bus.subscribe("vehicle/command", self.on_command)
         ctx.bus.subscribe("vehicle/vision", self.on_vision)

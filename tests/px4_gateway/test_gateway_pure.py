@@ -267,3 +267,29 @@ def test_wrap_pi():
     assert wrap_pi(math.pi) == pytest.approx(math.pi)
     assert wrap_pi(-math.pi) == pytest.approx(math.pi)
     assert wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+
+
+# ---------------------------------------------------------------- property: mask <-> fields round trip
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_val = st.one_of(st.none(), st.floats(-20, 20, allow_nan=False))
+
+
+@settings(max_examples=200, deadline=None)
+@given(xy=_val, z=_val, vxy=_val, vz=_val, yaw=_val, yaw_rate=_val)
+def test_mask_round_trip_any_shape(xy, z, vxy, vz, yaw, yaw_rate):
+    fields = dict(x_m=xy, y_m=None if xy is None else -xy, z_m=z, vx_m_s=vxy, vy_m_s=None if vxy is None else vxy / 2,
+                  vz_m_s=vz, yaw_rad=yaw, yaw_rate_rad_s=yaw_rate)
+    if all(v is None for v in fields.values()):
+        return
+    sp = VehicleSetpoint(stamp=0.0, **fields)
+    mask = type_mask(sp)
+    assert mask & 448 == 448  # accelerations always ignored
+    for name, bit in (("x_m", 1), ("z_m", 4), ("vx_m_s", 8), ("vz_m_s", 32), ("yaw_rad", 1024), ("yaw_rate_rad_s", 2048)):
+        assert bool(mask & bit) == (fields[name] is None)
+    args = position_target_args(sp)
+    back = setpoint_from_mask(mask, *args[2:8], args[11], args[12], stamp=0.0)
+    assert back is not None
+    for k, v in fields.items():
+        assert getattr(back, k) == v
