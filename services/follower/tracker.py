@@ -63,6 +63,10 @@ class TrackerParams:
     gate_chi2_joint: float = CHI2_2DOF_999
     gate_chi2_range: float = CHI2_1DOF_999
     reinit_after: int = 10  # consecutive rejected samples before a restart
+    maneuver_pos_sigma_m: float = 0.3  # after 2 rejected samples in a row: position covariance bumped by this^2
+    maneuver_vel_sigma_m_s: float = 1.0  # ... and velocity by this^2, then the sample is tried again
+    adapt_rate: float = 0.03  # noise adaptation: EWMA rate of the normalized innovation (0: off)
+    adapt_max: float = 30.0  # the measured noise variances may grow to this times the configured ones (never below)
     init_pos_sigma_m: float = 0.5
     init_vel_sigma_m_s: float = 1.0
     max_speed_m_s: float = 5.0  # velocity estimate clamped to this (m/s), guards a diverging filter
@@ -94,6 +98,7 @@ class TrackerStats:
     range_only: int = 0
     rejected: int = 0
     reinits: int = 0
+    maneuvers: int = 0
     bad_input: int = 0
     last_nis: float | None = None
     nis_sum: float = 0.0
@@ -148,12 +153,15 @@ def _angle_and_grad(p_xy: np.ndarray, tag_z: float, frame: _Frame, geometry: str
     """The angle the sensor reads for a target at p_xy (rad) and its gradient wrt p_xy (rad/m)."""
     d = np.array([p_xy[0], p_xy[1], tag_z]) - frame.antenna_ned
     if geometry == "planar":
-        q = d[0] * d[0] + d[1] * d[1]
+        # azimuth in the (tilted) body frame: atan2(u_y, u_x), u = R^T d; roll and pitch matter when the tag
+        # is far below the antenna (2 m below at 1.5 m: 5 deg of roll moves the reading by about 7 deg)
+        rt = frame.r_body_to_ned.T
+        u = rt @ d
+        q = u[0] * u[0] + u[1] * u[1]
         if q < 1e-12:
             return 0.0, np.zeros(2)
-        yaw = math.atan2(frame.r_body_to_ned[1, 0], frame.r_body_to_ned[0, 0])
-        az = math.remainder(math.atan2(d[1], d[0]) - yaw, 2.0 * math.pi)
-        return az, np.array([-d[1], d[0]]) / q
+        daz_du = np.array([-u[1], u[0], 0.0]) / q
+        return math.atan2(u[1], u[0]), (daz_du @ rt)[:2]
     n = float(np.linalg.norm(d))
     if n < 1e-6:
         return 0.0, np.zeros(2)
@@ -186,6 +194,9 @@ class TargetTracker:
         self._frames: deque[_Frame] = deque(maxlen=n)  # newest first; frames[0] = current sample's pose
         self._rejected_run = 0
         self._sigma_w = self.params.aoa_sigma_rad * math.sqrt(n)
+        self._aoa_miss = 0  # consecutive samples whose angle failed the gate
+        self.range_scale = 1.0  # adapted variance factors (>= 1)
+        self.aoa_scale = 1.0
 
     # -- geometry ----------------------------------------------------------------------------------
     @property
@@ -313,7 +324,7 @@ class TargetTracker:
         self.x[iw] = 0.0
         self.P[iw, :] = 0.0
         self.P[:, iw] = 0.0
-        self.P[iw, iw] = self._sigma_w**2
+        self.P[iw, iw] = self._sigma_w**2 * self.aoa_scale
 
     def _shift_positions(self) -> None:
         """After the update: the current position becomes the newest past position."""
@@ -353,6 +364,7 @@ class TargetTracker:
         return total / n, h
 
     def _apply(self, z: np.ndarray, hx: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float) -> float | None:
+        """One EKF update if the innovation passes the gate; returns its NIS (negative: gated out, None: singular)."""
         y = z - hx
         if len(y) == 2:
             y[1] = math.remainder(float(y[1]), 2.0 * math.pi)
@@ -362,6 +374,7 @@ class TargetTracker:
         except np.linalg.LinAlgError:
             return None
         nis = float(y @ Si @ y)
+        self._adapt(y, np.diag(S))
         if not math.isfinite(nis) or nis > gate:
             return -nis if math.isfinite(nis) else None
         K = self.P @ H.T @ Si
@@ -371,6 +384,20 @@ class TargetTracker:
         self.P = 0.5 * (self.P + self.P.T)
         self.stats.last_innovation = tuple(float(v) for v in y)
         return nis
+
+    def _adapt(self, y: np.ndarray, s_diag: np.ndarray) -> None:
+        """Measured-noise adaptation: each component's normalized innovation squared (clipped against single
+        outliers) pulls its variance factor up or down, never below 1 (the configured sigma)."""
+        a = self.params.adapt_rate
+        if a <= 0 or self._adapting is False:
+            return
+        ratios = np.minimum(y * y / np.maximum(s_diag, 1e-12), 25.0)
+        r0 = float(ratios[0])
+        self.range_scale = min(max(self.range_scale * ((1 - a) + a * r0), 1.0), self.params.adapt_max)
+        if len(ratios) == 2:
+            self.aoa_scale = min(max(self.aoa_scale * ((1 - a) + a * float(ratios[1])), 1.0), self.params.adapt_max)
+
+    _adapting = True
 
     def update(
         self,
@@ -413,7 +440,7 @@ class TargetTracker:
         self.predict(t)
         self._shift_noise()
         self._frames.appendleft(frame)
-        rr = pr.range_sigma_m**2
+        rr = pr.range_sigma_m**2 * self.range_scale
         r_hat, h_r = self._h_range(frame)
         result: UpdateResult
         nis = None
@@ -422,10 +449,23 @@ class TargetTracker:
             z = np.array([range_m, aoa_rad])
             hx = np.array([r_hat, a_hat])
             H = np.vstack([h_r, h_a])
-            R = np.diag([rr, max(pr.aoa_white_sigma_rad**2, 1e-10) if self._n > 1 else 0.0])
+            R = np.diag([rr, max(pr.aoa_white_sigma_rad**2, 1e-10) * self.aoa_scale if self._n > 1 else 0.0])
             nis = self._apply(z, hx, H, R, pr.gate_chi2_joint)
+            if (nis is None or nis < 0) and self._aoa_miss >= 1:
+                # a second surprise in a row: more likely a manoeuvre than an outlier; widen and retry
+                self.P[0, 0] += pr.maneuver_pos_sigma_m**2
+                self.P[1, 1] += pr.maneuver_pos_sigma_m**2
+                self.P[2, 2] += pr.maneuver_vel_sigma_m_s**2
+                self.P[3, 3] += pr.maneuver_vel_sigma_m_s**2
+                self.stats.maneuvers += 1
+                self._adapting = False
+                nis = self._apply(z, hx, H, R, pr.gate_chi2_joint)
+                self._adapting = True
             if nis is not None and nis >= 0:
                 result = UpdateResult("joint", nis, True)
+                self._aoa_miss = 0
+            else:
+                self._aoa_miss += 1
         if nis is None or nis < 0:
             nis = self._apply(np.array([range_m]), np.array([r_hat]), h_r[None, :], np.array([[rr]]), pr.gate_chi2_range)
             if nis is not None and nis >= 0:
@@ -475,6 +515,9 @@ class TargetTracker:
             "range_only": s.range_only,
             "rejected": s.rejected,
             "reinits": s.reinits,
+            "maneuvers": s.maneuvers,
+            "range_scale": self.range_scale,
+            "aoa_scale": self.aoa_scale,
             "bad_input": s.bad_input,
             "mean_nis": s.mean_nis,
         }
