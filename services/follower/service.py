@@ -136,12 +136,17 @@ def run_loop(ctx: ServiceContext, core: FollowerCore) -> None:
     finally:
         ctx.stop.set()
         thread.join(timeout=2.0)
+        if core.streaming:
+            ctx.log.warning(
+                "stopping while commanding the vehicle (mode %s): the setpoint stream ends, PX4 applies its "
+                "offboard-loss failsafe (COM_OF_LOSS_T, COM_OBL_RC_ACT)", core.mode,
+            )
 
 
 def _publish(ctx: ServiceContext, out: FollowerOutput, pub_setpoint, pub_command, pub_status, warn: RateLimitedLog) -> None:
     for kind, text in out.notes:
         if kind == "rejected":
-            warn.warn("rejected", "%s", text)
+            warn.warn(text.split(":", 1)[0], "%s", text)  # one rate limit per input kind (uwb, vehicle)
         else:
             ctx.log.info("%s", text)
     if out.setpoint is not None:
