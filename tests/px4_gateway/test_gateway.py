@@ -266,3 +266,20 @@ def test_gcs_forwarding_and_sigterm(rig_factory):
         assert "stopped" in rig.gateway_log()
     finally:
         gcs.close()
+
+
+def test_gateway_as_udp_client_of_a_listening_vehicle(procs, router, bus, tmp_path):
+    """`--mavlink udpout:HOST:PORT` (PX4 SITL's receive port 14580 style): the vehicle listens, the gateway talks first."""
+    port = free_udp_port()
+    th = run_emulator_thread(make_vehicle(), f"udpin:127.0.0.1:{port}")
+    try:
+        states = bus.queue("vehicle/state")
+        procs.uwbf("px4-gateway", "--connect", router, "--mavlink", f"udpout:127.0.0.1:{port}", "--no-check-params",
+                   stdout=open(os.devnull, "w"), stderr=open(tmp_path / "gw.log", "w"))
+        st = wait_for(lambda: next((r.msg for r in states.drain() if r.msg.link_ok), None), 15, what="state over udpout")
+        assert st.flight_mode == "AUTO.LOITER"
+        assert th.emu.peer_heartbeats >= 1 and th.emu.gcs_seen
+        # the requested rates took effect: LOCAL_POSITION_NED and ATTITUDE_QUATERNION at 50 Hz
+        wait_for(lambda: abs(th.emu.intervals[32] - 0.02) < 1e-9 and abs(th.emu.intervals[31] - 0.02) < 1e-9, 5, what="rates set")
+    finally:
+        th.stop()
