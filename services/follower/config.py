@@ -42,7 +42,7 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     aoa_sign: Annotated[Literal[1, -1], _m("+1: module AoA is + clockwise like FRD yaw; -1: mounted upside down / mirrored")] = 1
     antenna_yaw_offset_rad: Annotated[float, _m("yaw of the antenna face relative to body x (FRD), rad, + clockwise", ge=-math.pi, le=math.pi)] = 0.0
     tag: Annotated[str, _m("tag (responder) address to follow; null: any tag", max_length=32)] | None = "0x0001"
-    calibration_file: Annotated[str | None, _m("UWB calibration JSON written by `uwbf uwb characterize`; null: none (not applied by the paper law)")] = None
+    calibration_file: Annotated[str | None, _m("UWB calibration JSON written by `uwbf uwb characterize` (range bias and AoA correction); null: none")] = None
     # --- safety ---------------------------------------------------------------------------------------------
     max_speed_m_s: Annotated[float, _m("maximum commanded horizontal speed, m/s (direction kept)", gt=0.0, le=20.0)] = 3.0
     max_yaw_rate_rad_s: Annotated[float, _m("maximum rate of change of the yaw setpoint, rad/s (below PX4 MC_YAWRATE_MAX 200 deg/s)", gt=0.0, le=20.0)] = 3.0

@@ -77,8 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     config = build_config(settings)
     try:
         core = FollowerCore(config, settings.controller, settings.auto_start, command_id_base=int(time.time() * 1000) % 2**31)
-    except ValueError as exc:
-        _settings_error("controller", exc)
+    except ValueError as exc:  # an unknown controller, or a calibration file that cannot be used
+        _settings_error("controller" if "controller" in str(exc) else "set", exc)
     return run_service(SERVICE, settings, lambda ctx: run_loop(ctx, core))
 
 

@@ -122,3 +122,19 @@ def test_mounting_is_applied_by_the_core():
     rig.step()
     rig.tick()
     assert rig.last_status().aoa_rad == pytest.approx(-0.2)
+
+
+def test_calibration_file_corrects_range_and_antenna_angle(tmp_path):
+    from services.uwb_driver.calibration import Calibration
+
+    path = tmp_path / "cal.json"
+    # constant tables: measured range reads 0.1 m long; the true antenna angle is 0.05 rad more than measured
+    Calibration(5, (0.0, 10.0), (-1.0, 1.0), ((0.05, 0.05), (0.05, 0.05)), ((0.1, 0.1), (0.1, 0.1))).save(path)
+    cfg = load_preset("paper-sim").with_overrides({"calibration_file": str(path), "aoa_sign": -1, "antenna_yaw_offset_rad": 0.2})
+    c = PaperController(cfg)
+    # body AoA 0.5 = -1 * antenna + 0.2 -> antenna -0.3; corrected -0.25 -> body 0.45; range 2.6 -> 2.5
+    out = c.on_measurement(MountedMeasurement(1.0, 1, 2.6, 0.5), _veh(z=0.0), 1.0)
+    assert out.status["planar_range_m"] == pytest.approx(2.5)
+    assert out.status["aoa_rad"] == pytest.approx(0.45)
+    with pytest.raises(ValueError, match="missing.json"):
+        PaperController(cfg.with_overrides({"calibration_file": str(tmp_path / "missing.json")}))

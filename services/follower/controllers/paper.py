@@ -44,14 +44,39 @@ def pid_speed_m_s(kp: float, kd: float, ki: float, d_m: float, d_prev_m: float |
     return v
 
 
+def load_calibration(path: str | None):
+    """The UWB calibration written by `uwbf uwb characterize`, or None; CalibrationError (ValueError) names the file."""
+    if not path:
+        return None
+    from services.uwb_driver.calibration import Calibration
+
+    return Calibration.load(path)
+
+
 class PaperController:
-    """The paper's law. State: previous error and stamp, integral I_k, latch, step counter."""
+    """The paper's law. State: previous error and stamp, integral I_k, latch, step counter.
+
+    With ``calibration_file`` set (an extension; the paper had none) the slant range and the antenna-frame
+    AoA are corrected before the law.
+    """
 
     name = "paper"
 
     def __init__(self, config: FollowerConfig) -> None:
         self.config = config
+        self.calibration = load_calibration(config.calibration_file)
         self.reset()
+
+    def _corrected(self, m: MountedMeasurement) -> tuple[float, float | None]:
+        """(slant range m, body-frame AoA rad or None) after the calibration, if any."""
+        if self.calibration is None:
+            return m.range_m, m.aoa_rad
+        c = self.config
+        # undo the mounting: the tables are over the antenna's own angle
+        aoa_antenna = None if m.aoa_rad is None else c.aoa_sign * wrap_pi(m.aoa_rad - c.antenna_yaw_offset_rad)
+        range_m, aoa_antenna = self.calibration.correct(m.range_m, aoa_antenna)
+        aoa_body = None if aoa_antenna is None else wrap_pi(c.aoa_sign * aoa_antenna + c.antenna_yaw_offset_rad)
+        return range_m, aoa_body
 
     def reset(self) -> None:
         self._d_prev: float | None = None
@@ -67,10 +92,11 @@ class PaperController:
         c = self.config
         z_cmd = -c.flight_height_m
         yaw = vehicle.yaw_rad
+        range_m, aoa_rad = self._corrected(m)
         dh = antenna_height_above_tag_m(vehicle.z_m, c.antenna_height_m, c.tag_height_m)
-        rho = planar_range_m(m.range_m, dh)
-        status: dict = {"aoa_rad": m.aoa_rad, "z_cmd_m": z_cmd}
-        bearing = None if m.aoa_rad is None else wrap_pi(m.aoa_rad + yaw)  # eq. 8 with the measured angle
+        rho = planar_range_m(range_m, dh)
+        status: dict = {"aoa_rad": aoa_rad, "z_cmd_m": z_cmd}
+        bearing = None if aoa_rad is None else wrap_pi(aoa_rad + yaw)  # eq. 8 with the measured angle
         if rho is None:
             # the tag is (nearly) below the antenna: no planar range; hold still, keep the heading
             status.update(planar_range_m=None, theta_rad=bearing, speed_cmd_m_s=0.0, integral_m_s=self._integral_m)
