@@ -50,10 +50,14 @@ def setup_steps(
     save: bool = False,
     initf_args: str | None = None,
     channel: int = 5,
+    diag: bool | None = None,
 ) -> list[Step]:
-    """The set-up sequence; ``pdoaoff_deg`` / ``antenna`` None: not sent (the device keeps its stored value)."""
+    """The set-up sequence; ``pdoaoff_deg`` / ``antenna`` / ``diag`` None: not sent (the device keeps its
+    stored value). ``diag`` True on 1.0 adds RSSI and NLOS to every report (DIAG 1)."""
     if generation == "1.0":
         steps = [Step("STOP", "ok"), Step(f"PAVRG {int(pavrg)}", f"js:AVERAGE={int(pavrg)}")]
+        if diag is not None:
+            steps.append(Step(f"DIAG {1 if diag else 0}", "ok"))
         if pdoaoff_deg is not None:
             steps.append(Step(f"PDOAOFF {int(pdoaoff_deg)}", f"js:PDOAOFF_deg={int(pdoaoff_deg)}"))
         if antenna is not None:

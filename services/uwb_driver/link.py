@@ -27,8 +27,10 @@ class SerialLink:
 
     def __init__(self, port: str, baud: int = 115200, read_timeout_s: float = 0.1) -> None:
         try:
-            # serial_for_url: a device path, or a pyserial URL (socket://host:port, rfc2217://...)
-            self.ser = serial.serial_for_url(port, baud, bytesize=8, parity="N", stopbits=1, timeout=read_timeout_s, xonxoff=False, rtscts=False, dsrdtr=False)
+            # serial_for_url: a device path, or a pyserial URL (socket://host:port, rfc2217://...);
+            # a device path is locked (flock) so a second program cannot read the same port by mistake
+            extra = {} if "://" in port else {"exclusive": True}
+            self.ser = serial.serial_for_url(port, baud, bytesize=8, parity="N", stopbits=1, timeout=read_timeout_s, xonxoff=False, rtscts=False, dsrdtr=False, **extra)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkLost(f"cannot open {port}: {exc}") from None
         self.port = port

@@ -39,6 +39,7 @@ class Settings(CommonSettings, kw_only=True):
     pavrg: Annotated[int, msgspec.Meta(ge=1, le=255, description="PDoA moving-average length, samples (1.0; 1: raw angles)")] = 10
     pdoaoff_deg: Annotated[int, msgspec.Meta(ge=-180, le=180, description="PDoA offset, deg (1.0 PDOAOFF; 1.1 CALKEY); unset: device keeps its own")] | None = None
     antenna: Annotated[str | None, msgspec.Meta(description="ANTENNA table on 1.0 (default JOLIE<channel>)")] = None
+    diag: Annotated[bool | None, msgspec.Meta(description="1.0: DIAG 1 adds RSSI to the reports, DIAG 0 removes it; unset: not sent")] = None
     save: Annotated[bool, msgspec.Meta(description="send SAVE after the configuration (stores it in flash)")] = False
     initf: Annotated[str | None, msgspec.Meta(description="INITF arguments (1.0 default '4 2400 100'; 1.1 default '-CHAN=<channel> -BLOCK=100')")] = None
     setup: Annotated[bool, msgspec.Meta(description="set the device up on connect (off: only listen)")] = True
@@ -71,7 +72,7 @@ class Settings(CommonSettings, kw_only=True):
 
     def steps(self):
         antenna = self.antenna.upper() if self.antenna else f"JOLIE{self.channel}"
-        return setup_steps(self.firmware, self.pavrg, self.pdoaoff_deg, antenna, self.save, self.initf, self.channel)
+        return setup_steps(self.firmware, self.pavrg, self.pdoaoff_deg, antenna, self.save, self.initf, self.channel, self.diag)
 
 
 class Driver:

@@ -272,3 +272,60 @@ def test_uwbf_status_shows_the_driver_health(procs, router, bus, link):
         assert h["connected"] is True and h["state"] == "running" and h["lines"] >= 2 and h["bad_lines"] >= 1
         assert h["port"] == link
         stop(drv)
+
+
+def test_driver_survives_random_and_mutated_input_and_publishes_only_valid_samples(procs, router, bus, zsession, link):
+    """Seeded random input through the real pty: the driver stays up, every published sample is valid."""
+    import numpy as np
+
+    from schemas.codec import DecodeError, decode
+
+    raw, invalid = [], []
+
+    def on_raw(sample):
+        try:
+            raw.append(decode(sample.payload.to_bytes(), str(sample.encoding), key=str(sample.key_expr)))
+        except DecodeError as exc:  # pragma: no cover - this is what the test must never see
+            invalid.append(str(exc))
+
+    sub = zsession.declare_subscriber("uwbf/uav1/uwb/measurement", on_raw)
+    rng = np.random.default_rng(5)
+    with QorvoEmulator(link, "1.0") as emu:
+        drv = start_driver(procs, router, link, "--diag", "true")
+        wait_for(lambda: emu.running, 15, what="INITF")
+        assert emu.diag == 1 and "DIAG 1" in emu.commands
+        q = bus.queue("uwb/measurement")
+        feed_until(emu, q, lambda i: UwbMeasurement(stamp=0, block=i, range_m=1.0, rssi_dbm=-80.0), 1)
+        for i in range(300):
+            good = emu.format_sdk10(1000 + i, [UwbMeasurement(stamp=0, block=1000 + i, range_m=float(rng.uniform(0.1, 9)), aoa_rad=float(rng.uniform(-1.5, 1.5)), fom=100)]).encode()
+            kind = rng.integers(0, 5)
+            if kind == 0:
+                chunk = rng.bytes(int(rng.integers(1, 200)))
+            elif kind == 1:  # byte flips
+                b = bytearray(good)
+                for _ in range(int(rng.integers(1, 5))):
+                    b[int(rng.integers(0, len(b)))] = int(rng.integers(0, 256))
+                chunk = bytes(b)
+            elif kind == 2:  # cut short
+                chunk = good[: int(rng.integers(1, len(good)))]
+            elif kind == 3:  # numbers replaced
+                chunk = good.replace(b'"D_cm":', b'"D_cm":' + rng.choice([b"NaN", b"-", b"1e999", b'"x"', b"99999999"]), 1)
+            else:
+                chunk = good
+            emu.write_raw(chunk)
+            if i % 20 == 0:
+                time.sleep(0.01)
+        emu.write_raw(b"\r\n")
+        final = UwbMeasurement(stamp=0, block=9000, range_m=2.5, aoa_rad=0.2, fom=100, rssi_dbm=-77.5)
+        emu.feed(final)
+        wait_for(lambda: any(m.block == 9000 for m in raw), 10, what="the final good sample")
+        assert drv.poll() is None
+        assert invalid == []
+        assert sum(bus.stats.invalid.values()) == 0
+        (last,) = [m for m in raw if m.block == 9000]
+        assert last.range_m == 2.5 and last.rssi_dbm == -77.5
+        h = health(bus.session)
+        assert h["bad_lines"] > 30 and h["published_measurements"] >= 2
+        rc, _ = stop(drv)
+        assert rc == 0
+    sub.undeclare()
