@@ -11,7 +11,8 @@ range_quantum_m (0.01), max_range_m (beyond: dropout), aoa_geometry ("3d" | "pla
 simulation read atan2(dy, dx) - yaw), working region (degraded_from_deg 75, degraded_sigma_gain 4: the
 angle noise grows linearly to that multiple at 90 deg; behind the face the reading is the mirrored angle
 with behind_sigma_deg noise and, with behind_chaos_prob, a uniform random angle), and the tag-orientation
-term (orientation_bias_deg_per_rad, orientation_sigma_deg_per_rad: AoA bias and extra noise proportional to
+term (orientation_bias_deg_per_rad, alias orientation_error_deg_per_rad, and orientation_sigma_deg_per_rad:
+AoA bias and extra noise proportional to
 the angle between the tag's facing, tag_yaw + tag_facing_offset_rad, and the line of sight to the antenna).
 """
 
@@ -23,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from schemas.uwb import UwbMeasurement
-from sim.sensors.geometry import azimuth_elevation, baseline_angle, to_antenna_frame
+from sim.sensors.geometry import antenna_frame_xyz, azimuth_elevation, baseline_angle
 from sim.targets.base import CfgReader, wrap_pi
 
 DEG = math.pi / 180.0
@@ -65,7 +66,11 @@ class UwbSensorBase:
         self.degraded_sigma_gain = r.float("degraded_sigma_gain", 4.0, min_value=1.0)
         self.behind_sigma_rad = r.float("behind_sigma_deg", 30.0, min_value=0.0) * DEG
         self.behind_chaos_prob = r.rate("behind_chaos_prob", 0.3)
-        self.orientation_bias_rad_per_rad = r.float("orientation_bias_deg_per_rad", 0.0) * DEG
+        # orientation_error_deg_per_rad: another name of the bias slope (the issue's wording)
+        bias_key = "orientation_error_deg_per_rad" if "orientation_error_deg_per_rad" in cfg else "orientation_bias_deg_per_rad"
+        if bias_key != "orientation_bias_deg_per_rad" and "orientation_bias_deg_per_rad" in cfg:
+            raise ValueError("sensor.orientation_error_deg_per_rad: give it or orientation_bias_deg_per_rad, not both")
+        self.orientation_bias_rad_per_rad = r.float(bias_key, 0.0) * DEG
         self.orientation_sigma_rad_per_rad = r.float("orientation_sigma_deg_per_rad", 0.0, min_value=0.0) * DEG
         self.tag_facing_offset_rad = r.float("tag_facing_offset_rad", math.pi)
         self.counts = {"blocks": 0, "dropouts": 0, "errors": 0, "ok": 0, "no_angle": 0}
@@ -90,15 +95,14 @@ class UwbSensorBase:
 
     # --- the common path ------------------------------------------------------------------------------
     def geometry(self, antenna_pos_ned, body_q, target_pos_ned, tag_yaw_rad: float | None) -> Geometry:
-        d = to_antenna_frame(antenna_pos_ned, body_q, target_pos_ned, self.antenna_yaw_offset_rad)
-        rng_m = float(np.linalg.norm(d))
+        d = antenna_frame_xyz(antenna_pos_ned, body_q, target_pos_ned, self.antenna_yaw_offset_rad)
+        rng_m = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         az, el = azimuth_elevation(d)
         aoa = baseline_angle(d) if self.aoa_geometry == "3d" else max(-HALF_PI, min(HALF_PI, az))
         off = 0.0
         if tag_yaw_rad is not None and (self.orientation_bias_rad_per_rad or self.orientation_sigma_rad_per_rad):
-            a = np.asarray(antenna_pos_ned, dtype=float)
-            tpos = np.asarray(target_pos_ned, dtype=float)
-            los = math.atan2(a[1] - tpos[1], a[0] - tpos[0])  # from the tag towards the antenna, world
+            a, tpos = antenna_pos_ned, target_pos_ned
+            los = math.atan2(float(a[1]) - float(tpos[1]), float(a[0]) - float(tpos[0]))  # tag -> antenna, world
             off = wrap_pi(los - (tag_yaw_rad + self.tag_facing_offset_rad))
         return Geometry(rng_m, az, el, aoa, off)
 

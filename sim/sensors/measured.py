@@ -17,6 +17,7 @@ the tag-orientation term and the other common keys of sim.sensors.base.
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 from functools import lru_cache
@@ -53,34 +54,42 @@ class _Table:
     def __init__(self, params: dict) -> None:
         self.ranges = np.array(params["ranges_m"], dtype=float)
         self.angles = np.array(params["angles_deg"], dtype=float)
+        self.range_list = [float(v) for v in self.ranges]
+        self.angle_list = [float(v) for v in self.angles]
         self.reliable = np.array(params["reliable"], dtype=bool)
         nan = float("nan")
         self.pdoa = np.array([[nan if v is None else v for v in row] for row in params["pdoa_mean_deg"]])
         self.sigma = np.array([[nan if v is None else v for v in row] for row in params["pdoa_sigma_deg"]])
         self.rbias = np.array(params["range_bias_m"], dtype=float)
         self.rsig = np.array(params["range_sigma_m"], dtype=float)
+        # plain nested lists for the per-block lookups (numpy scalar indexing is slow)
+        self.rel_l = self.reliable.tolist()
+        self.pdoa_l, self.sigma_l = self.pdoa.tolist(), self.sigma.tolist()
+        self.rbias_l, self.rsig_l = self.rbias.tolist(), self.rsig.tolist()
         self.chaos = params["chaos"]
         self.q_levels = np.linspace(0.0, 1.0, len(next(c for row in self.chaos for c in row if c)["quantiles_deg"])) if any(
             c for row in self.chaos for c in row) else np.linspace(0, 1, 41)
         off = params.get("offset_residual") or []
         self.off_r = np.array([o["range_m"] for o in off], dtype=float)
         self.off_v = np.array([o["residual_pdoa_deg"] for o in off], dtype=float)
+        self.off_r_list = [float(v) for v in self.off_r]
+        self.off_v_list = [float(v) for v in self.off_v]
         self.behind = params.get("behind") or []
         self.behind_angles = np.array([b["angle_deg"] for b in self.behind], dtype=float)
 
     @staticmethod
-    def _bracket(grid: np.ndarray, x: float) -> tuple[int, int, float]:
+    def _bracket(grid: list[float], x: float) -> tuple[int, int, float]:
         if x <= grid[0] or len(grid) == 1:
             return 0, 0, 0.0
         if x >= grid[-1]:
             n = len(grid) - 1
             return n, n, 0.0
-        j = int(np.searchsorted(grid, x, side="right")) - 1
+        j = bisect.bisect_right(grid, x) - 1
         return j, j + 1, (x - grid[j]) / (grid[j + 1] - grid[j])
 
     def cells(self, range_m: float, angle_deg: float) -> list[tuple[int, int, float]]:
-        i0, i1, fr = self._bracket(self.ranges, range_m)
-        j0, j1, fa = self._bracket(self.angles, angle_deg)
+        i0, i1, fr = self._bracket(self.range_list, range_m)
+        j0, j1, fa = self._bracket(self.angle_list, angle_deg)
         out = {}
         for i, wi in ((i0, 1 - fr), (i1, fr)):
             for j, wj in ((j0, 1 - fa), (j1, fa)):
@@ -90,9 +99,12 @@ class _Table:
         return [(i, j, w) for (i, j), w in out.items()]
 
     def offset_residual(self, range_m: float) -> float:
-        if not len(self.off_r):
+        """CH5's PDoA offset at ``range_m`` minus its linear blend between the fitted ranges (deg)."""
+        r, v = self.off_r_list, self.off_v_list
+        if not r:
             return 0.0
-        return float(np.interp(range_m, self.off_r, self.off_v))
+        i0, i1, f = self._bracket(r, range_m)
+        return v[i0] + f * (v[i1] - v[i0])
 
 
 class MeasuredSensor(FirmwareSensor):
@@ -118,6 +130,8 @@ class MeasuredSensor(FirmwareSensor):
         self.pdoaoff_deg = r.float("pdoaoff_deg", self.pdoaoff_cal_deg)
         self.averager = PdoaAverager(self.pavrg)
         self._z = 0.0  # the chaotic cells' AR(1) latent state
+        self._cells_of: Geometry | None = None
+        self._cells_val: list[tuple[int, int, float]] = []
 
     def reset(self) -> None:
         super().reset()
@@ -126,6 +140,13 @@ class MeasuredSensor(FirmwareSensor):
     def _angle_deg(self, g: Geometry) -> float:
         return g.aoa_rad / DEG
 
+    def _cells(self, g: Geometry) -> list[tuple[int, int, float]]:
+        """The blended cells of this block's geometry (computed once per block)."""
+        if self._cells_of is not g:
+            self._cells_of = g
+            self._cells_val = self.table.cells(g.range_m, self._angle_deg(g))
+        return self._cells_val
+
     def _range_m(self, g: Geometry) -> float:
         t = self.table
         if g.behind and self.table.behind:
@@ -133,9 +154,9 @@ class MeasuredSensor(FirmwareSensor):
             bias, sig = b["range_bias_m"], b["range_sigma_m"]
         else:
             bias = sig = 0.0
-            for i, j, w in t.cells(g.range_m, self._angle_deg(g)):
-                bias += w * t.rbias[i, j]
-                sig += w * t.rsig[i, j]
+            for i, j, w in self._cells(g):
+                bias += w * t.rbias_l[i][j]
+                sig += w * t.rsig_l[i][j]
         return g.range_m + bias + sig * self.rng.standard_normal()
 
     def _behind_cell(self, g: Geometry) -> dict:
@@ -155,16 +176,16 @@ class MeasuredSensor(FirmwareSensor):
         if g.behind and t.behind:
             aoa = self._draw_chaotic(self._behind_cell(g)) + extra_bias_rad + extra_sigma_rad * self.rng.standard_normal()
             return max(-HALF_PI, min(HALF_PI, aoa)), None
-        cells = t.cells(g.range_m, self._angle_deg(g))
-        w_rel = sum(w for i, j, w in cells if t.reliable[i, j])
+        cells = self._cells(g)
+        w_rel = sum(w for i, j, w in cells if t.rel_l[i][j])
         if w_rel < 1.0 and self.rng.random() >= w_rel:
-            chaotic = [(w, t.chaos[i][j]) for i, j, w in cells if not t.reliable[i, j]]
+            chaotic = [(w, t.chaos[i][j]) for i, j, w in cells if not t.rel_l[i][j]]
             weights = np.array([w for w, _ in chaotic])
             entry = chaotic[int(self.rng.choice(len(chaotic), p=weights / weights.sum()))][1]
             aoa = self._draw_chaotic(entry) + extra_bias_rad + extra_sigma_rad * self.rng.standard_normal()
             return max(-HALF_PI, min(HALF_PI, aoa)), None
-        p = sum(w * t.pdoa[i, j] for i, j, w in cells if t.reliable[i, j]) / w_rel
-        s = sum(w * t.sigma[i, j] for i, j, w in cells if t.reliable[i, j]) / w_rel
+        p = sum(w * t.pdoa_l[i][j] for i, j, w in cells if t.rel_l[i][j]) / w_rel
+        s = sum(w * t.sigma_l[i][j] for i, j, w in cells if t.rel_l[i][j]) / w_rel
         if self.distance_offset:
             p += t.offset_residual(g.range_m)
         if extra_bias_rad or extra_sigma_rad:

@@ -4,6 +4,7 @@ heading held while the target stands still. Pure numpy. Planar frame: world NED 
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -59,26 +60,33 @@ class SampledTarget(TargetBase):
                 current = math.atan2(self.m[i, 1], self.m[i, 0])
             head[i] = current
         self.head = head
+        # plain lists for the per-call lookups
+        self._tl = [float(v) for v in t_s]
+        self._xyl = [(float(a), float(b)) for a, b in xy_m]
+        self._ml = [(float(a), float(b)) for a, b in self.m]
         self.start_heading_rad = float(head[0])
         self.still_speed_m_s = still_speed_m_s
 
     def planar(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        ts = self.t
+        ts = self._tl
         if t <= ts[0]:
             return self.xy[0].copy(), np.zeros(2)
         if t >= ts[-1]:
             return self.xy[-1].copy(), np.zeros(2)
-        i = int(np.searchsorted(ts, t, side="right")) - 1
+        i = bisect.bisect_right(ts, t) - 1
         h = ts[i + 1] - ts[i]
         u = (t - ts[i]) / h
-        p0, p1, m0, m1 = self.xy[i], self.xy[i + 1], self.m[i] * h, self.m[i + 1] * h
+        (x0, y0), (x1, y1) = self._xyl[i], self._xyl[i + 1]
+        (mx0, my0), (mx1, my1) = self._ml[i], self._ml[i + 1]
         u2, u3 = u * u, u * u * u
-        pos = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * m1
-        vel = ((6 * u2 - 6 * u) * p0 + (3 * u2 - 4 * u + 1) * m0 + (-6 * u2 + 6 * u) * p1 + (3 * u2 - 2 * u) * m1) / h
+        h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * h, -2 * u3 + 3 * u2, (u3 - u2) * h
+        d00, d10, d01, d11 = (6 * u2 - 6 * u) / h, 3 * u2 - 4 * u + 1, (-6 * u2 + 6 * u) / h, 3 * u2 - 2 * u
+        pos = np.array([h00 * x0 + h10 * mx0 + h01 * x1 + h11 * mx1, h00 * y0 + h10 * my0 + h01 * y1 + h11 * my1])
+        vel = np.array([d00 * x0 + d10 * mx0 + d01 * x1 + d11 * mx1, d00 * y0 + d10 * my0 + d01 * y1 + d11 * my1])
         return pos, vel
 
     def heading(self, t: float, vxy: np.ndarray) -> float:
         if math.hypot(vxy[0], vxy[1]) > self.still_speed_m_s:
             return math.atan2(vxy[1], vxy[0])
-        i = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 1))
+        i = min(max(bisect.bisect_right(self._tl, t) - 1, 0), len(self._tl) - 1)
         return float(self.head[i])
