@@ -104,7 +104,8 @@ class VehicleModel:
         self._yaw_rate = 0.0
         self._af = self._ar = 0.0  # thrust's horizontal acceleration in the yaw frame (forward, right), m/s^2
         self._ax = self._ay = 0.0  # last true horizontal acceleration (D term), m/s^2
-        self._ix = self._iy = 0.0  # velocity integrals, m/s^2
+        self._ix = self._iy = self._iz = 0.0  # velocity integrals, m/s^2
+        self._azt = 0.0  # vertical thrust acceleration beyond hover, m/s^2 (down +)
         self._phase = _GROUND
         # commander
         self.armed = False
@@ -116,6 +117,7 @@ class VehicleModel:
         self._takeoff_req_t: float | None = None
         self._in_air = False  # the land detector's view ("Takeoff detected" .. "Landing detected")
         self._takeoff_climb = False
+        self._t_liftoff = 0.0
         self._t_contact = 0.0
         self._t_landed: float | None = None
         self._hold = (x0, y0, z0, self._yaw)
@@ -205,7 +207,8 @@ class VehicleModel:
         """Roll and pitch (rad, FRD) that tilt the thrust onto the commanded horizontal acceleration."""
         if self._phase != _AIR:
             return 0.0, 0.0
-        af, ar = self._af, self._ar
+        k = self.vehicle_params.accel_gain
+        af, ar = self._af * k, self._ar * k
         pitch = -math.atan2(af, G_M_S2)
         roll = math.atan2(ar, math.hypot(af, G_M_S2))
         return roll, pitch
@@ -316,7 +319,7 @@ class VehicleModel:
         while times and times[0] <= t - p.stream_window_s:
             times.popleft()
         self._q_xy.append((t + p.xy_delay_s, (sp.x_m, sp.y_m, sp.vx_m_s, sp.vy_m_s)))
-        self._q_z.append((t + p.z_delay_s, (sp.z_m, sp.vz_m_s)))
+        self._q_z.append((t + p.z_setpoint_delay_s, (sp.z_m, sp.vz_m_s)))
         self._q_yaw.append((t + p.yaw_delay_s, (sp.yaw_rad, sp.yaw_rate_rad_s)))
         # a fallback failsafe (Position/Altitude/Stabilized) clears as soon as the stream is back
         if self._failsafe in (M.POSCTL, M.ALTCTL, M.STABILIZED) and self._user_mode == M.OFFBOARD:
@@ -447,7 +450,8 @@ class VehicleModel:
         self._hold = (x, y, z, yaw)
 
     def _reset_loops(self) -> None:
-        self._ix = self._iy = 0.0
+        self._ix = self._iy = self._iz = 0.0
+        self._azt = 0.0
         self._af = self._ar = 0.0
         self._ax = self._ay = 0.0
         self._vz_ring = [0.0] * len(getattr(self, "_vz_ring", [0.0]))
@@ -500,7 +504,8 @@ class VehicleModel:
     def _set_dt(self, dt: float) -> None:
         p = self.vehicle_params
         self._dt = dt
-        self._a_att = 1.0 - math.exp(-dt / p.attitude_tau_s)
+        self._a_pitch = 1.0 - math.exp(-dt / p.pitch_tau_s)
+        self._a_roll = 1.0 - math.exp(-dt / p.roll_tau_s)
         self._a_zu = 1.0 - math.exp(-dt / p.z_tau_up_s)
         self._a_zd = 1.0 - math.exp(-dt / p.z_tau_down_s)
         self._a_yaw = 1.0 - math.exp(-dt / p.yaw_rate_tau_s)
@@ -574,6 +579,7 @@ class VehicleModel:
                     self._phase = _AIR
                     self._in_air = True
                     self._takeoff_climb = True
+                    self._t_liftoff = tn
                     self._reset_loops()
             elif not self._in_air:
                 self._takeoff_req_t = None
@@ -678,11 +684,11 @@ class VehicleModel:
         if nav == M.OFFBOARD:
             spz = self._sp_z
             if spz is None or (spz[0] is None and spz[1] is None):
-                return float(px["MPC_Z_P"]) * (self._z_hold - z_est)
+                return self.vehicle_params.z_p_per_s * (self._z_hold - z_est)
             z_sp, vz_ff = spz
             if z_sp is None:
                 return vz_ff
-            return float(px["MPC_Z_P"]) * (z_sp - z_est) + (vz_ff or 0.0)
+            return self.vehicle_params.z_p_per_s * (z_sp - z_est) + (vz_ff or 0.0)
         if nav == M.AUTO_LAND:
             p = self.vehicle_params
             height = self.ground_z_m - z_est
@@ -690,7 +696,7 @@ class VehicleModel:
         if nav in (M.POSCTL, M.ALTCTL, M.STABILIZED):
             return self.vehicle_params.posctl_descent_m_s
         # AUTO.LOITER, AUTO.RTL
-        return float(px["MPC_Z_P"]) * (self._hold[2] - z_est)
+        return self.vehicle_params.z_p_per_s * (self._hold[2] - z_est)
 
     def _step_air(self, tn: float, dt: float) -> None:
         p = self.vehicle_params
@@ -735,10 +741,10 @@ class VehicleModel:
             vsx, vsy = vsx * vmax / sp_norm, vsy * vmax / sp_norm
 
         # ---- velocity PID -> acceleration setpoint (NED)
+        imax = p.xy_integral_max_m_s2
         if controlled:
             kp, ki, kd = float(px["MPC_XY_VEL_P_ACC"]), float(px["MPC_XY_VEL_I_ACC"]), float(px["MPC_XY_VEL_D_ACC"])
             ex, ey = vsx - vx_est, vsy - vy_est
-            imax = p.xy_integral_max_m_s2
             ix = self._ix + ki * ex * dt
             iy = self._iy + ki * ey * dt
             if ix > imax:
@@ -761,13 +767,15 @@ class VehicleModel:
 
         # ---- thrust direction lag in the yaw frame (forward, right)
         cy, sy = math.cos(yaw_est), math.sin(yaw_est)
-        a = self._a_att
-        af = self._af + (cy * asx + sy * asy - self._af) * a
-        ar = self._ar + (-sy * asx + cy * asy - self._ar) * a
+        af = self._af + (cy * asx + sy * asy - self._af) * self._a_pitch
+        ar = self._ar + (-sy * asx + cy * asy - self._ar) * self._a_roll
         self._af, self._ar = af, ar
-        cyt, syt = math.cos(self._yaw), math.sin(self._yaw)
-        thx = cyt * af - syt * ar
-        thy = syt * af + cyt * ar
+        # while the body yaws, the thrust direction trails the rotation (yaw_coupling_s of yaw rate)
+        yt = self._yaw - self._yaw_rate * p.yaw_coupling_s
+        cyt, syt = math.cos(yt), math.sin(yt)
+        k = p.accel_gain
+        thx = k * (cyt * af - syt * ar)
+        thy = k * (syt * af + cyt * ar)
 
         # ---- horizontal physics: thrust against linear drag relative to the air
         c = p.drag_per_s
@@ -784,11 +792,17 @@ class VehicleModel:
         vz_sp = self._vz_setpoint(tn)
         up_max = float(px["MPC_Z_VEL_MAX_UP"])
         if self._takeoff_climb:
-            up_max = min(up_max, p.takeoff_climb_m_s)
             spz = self._sp_z
             z_sp = spz[0] if spz is not None else None
-            if nav != M.OFFBOARD or z_sp is None or abs(z_sp - (self._z + b[2])) < 0.1:
+            z_aim = z_sp - p.takeoff_overshoot_m if z_sp is not None else 0.0
+            if nav != M.OFFBOARD or z_sp is None or abs(z_aim - (self._z + b[2])) < p.takeoff_done_m:
                 self._takeoff_climb = False
+            else:
+                # PX4's take-off: a limited climb that eases off, on its own position gain, and (as the SIH
+                # shows) ends a little above the setpoint
+                tl = tn - self._t_liftoff
+                up_max = min(up_max, max(p.takeoff_climb_end_m_s, p.takeoff_climb_m_s - p.takeoff_climb_decay_m_s2 * tl))
+                vz_sp = p.takeoff_z_p_per_s * (z_aim - (self._z + b[2]))
         dn_max = float(px["MPC_Z_VEL_MAX_DN"])
         if vz_sp < -up_max:
             vz_sp = -up_max
@@ -799,10 +813,11 @@ class VehicleModel:
         vz_cmd = ring[i]
         ring[i] = vz_sp
         self._vz_i = i + 1 if i + 1 < len(ring) else 0
+        # inner loop: the vertical velocity follows its (delayed) setpoint with a first-order lag
         vz = self._vz
-        vz += (vz_cmd - vz) * (self._a_zu if vz_cmd < vz else self._a_zd)
-        self._vz = vz
-        self._z += vz * dt
+        vz_new = vz + (vz_cmd - vz) * (self._a_zu if vz_cmd < vz else self._a_zd)
+        self._vz = vz_new
+        self._z += 0.5 * (vz + vz_new) * dt
 
         # ---- yaw
         spy = self._sp_yaw if nav == M.OFFBOARD else None
@@ -829,6 +844,7 @@ class VehicleModel:
             self._vx = self._vy = self._vz = 0.0
             self._yaw_rate = 0.0
             self._af = self._ar = 0.0
+            self._azt = self._iz = 0.0
             self._phase = _CONTACT
             self._t_contact = tn
             self._takeoff_climb = False

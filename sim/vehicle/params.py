@@ -55,33 +55,43 @@ class VehicleParams:
     has_global_position: bool = True  # AUTO.LOITER (Hold) needs one
 
     # --- horizontal: PX4 velocity PID (gains in px4) against linear drag, attitude lag, dead time ---
-    xy_delay_s: float = 0.12  # setpoint-to-response dead time (estimator + transport)
-    attitude_tau_s: float = 0.1  # thrust-direction (tilt) first-order lag, in the body frame
-    drag_per_s: float = 1.0  # linear drag of the SIH airframe, (m/s^2)/(m/s)
+    xy_delay_s: float = 0.148  # setpoint-to-response dead time (estimator + transport)
+    pitch_tau_s: float = 0.21  # thrust-direction (tilt) first-order lag about the pitch axis (forward accel)
+    roll_tau_s: float = 0.10  # ... about the roll axis (sideways accel)
+    accel_gain: float = 1.89  # achieved / commanded horizontal acceleration (the SIH's thrust model)
+    yaw_coupling_s: float = 0.78  # the thrust direction trails a yaw rotation by yaw rate x this
+    drag_per_s: float = 2.18  # linear drag of the SIH airframe, (m/s^2)/(m/s)
     xy_integral_max_m_s2: float = 5.0  # anti-windup bound of the velocity integral
     max_horizontal_accel_m_s2: float = 9.81  # also bounded by the tilt limit g tan(MPC_TILTMAX_AIR)
 
-    # --- vertical: vz_sp = MPC_Z_P (z_sp - z), clamped; inner first order + delay ---
-    z_delay_s: float = 0.15
-    z_tau_up_s: float = 0.25  # inner lag while climbing (vz_sp < 0)
-    z_tau_down_s: float = 0.25  # inner lag while descending
+    # --- vertical: vz_sp = MPC_Z_P (z_sp - z) clamped to MPC_Z_VEL_MAX_UP/DN, a delay, a first-order inner loop ---
+    z_p_per_s: float = 0.93  # effective position gain (PX4's MPC_Z_P acts on its estimate), 1/s
+    z_setpoint_delay_s: float = 0.16  # dead time before a new z setpoint acts
+    z_delay_s: float = 0.03  # delay inside the loop (vz_sp -> vz response)
+    z_tau_up_s: float = 0.05  # inner lag while the vertical velocity goes up (more negative)
+    z_tau_down_s: float = 0.035  # inner lag while it goes down
 
     # --- yaw: rate_sp = yaw_p wrap(yaw_sp - yaw), limited; rate follows with a first-order lag ---
     yaw_delay_s: float = 0.1
-    yaw_p_per_s: float = 3.0  # (rad/s)/rad
-    yaw_rate_tau_s: float = 0.333  # gives damping ~0.5, natural frequency ~3 rad/s
+    yaw_p_per_s: float = 2.95  # (rad/s)/rad
+    yaw_rate_tau_s: float = 0.363  # gives damping ~0.5, natural frequency ~3 rad/s
     # the rate limit is px4["MC_YAWRATE_MAX"]
 
     # --- take-off (offboard, z setpoint above the ground) ---
     takeoff_detect_after_arm_s: float = 1.9  # "Takeoff detected", landed_state in_air
-    liftoff_after_arm_s: float = 3.1  # the vehicle leaves the ground
-    takeoff_climb_m_s: float = 0.6  # upward speed limit during the take-off climb
+    liftoff_after_arm_s: float = 3.02  # the vehicle leaves the ground
+    takeoff_climb_m_s: float = 0.64  # upward speed limit at lift-off ...
+    takeoff_climb_decay_m_s2: float = 0.08  # ... easing off at this rate ...
+    takeoff_climb_end_m_s: float = 0.33  # ... down to this
+    takeoff_z_p_per_s: float = 0.61  # position gain during the take-off climb, 1/s
+    takeoff_done_m: float = 0.02  # the take-off climb ends this close to its aim ...
+    takeoff_overshoot_m: float = 0.12  # ... which is this far above the z setpoint (SIH: 10 cm overshoot)
     takeoff_min_height_m: float = 0.1  # a z setpoint at least this far above the ground asks for a take-off
 
     # --- landing (AUTO.LAND) and ground contact ---
-    land_crawl_height_m: float = 0.6  # below this height AUTO.LAND descends at land_crawl_m_s
-    land_crawl_m_s: float = 0.2
-    land_detect_s: float = 4.5  # ground contact -> "Landing detected"
+    land_crawl_height_m: float = 0.55  # below this height AUTO.LAND descends at land_crawl_m_s
+    land_crawl_m_s: float = 0.15
+    land_detect_s: float = 4.8  # ground contact -> "Landing detected"
     posctl_descent_m_s: float = 0.75  # POSCTL without RC (throttle stick low): descends at this rate
     failsafe_latency_s: float = 0.05  # after COM_OF_LOSS_T until "Failsafe activated"
 
@@ -131,7 +141,7 @@ class VehicleParams:
             ):
                 if any(float(x) < 0 for x in vals):
                     raise ValueError(f"vehicle.{f.name}: {v!r} must not be negative")
-        for name in ("attitude_tau_s", "z_tau_up_s", "z_tau_down_s", "yaw_rate_tau_s", "gps_walk_tau_s", "gps_rate_tau_s",
+        for name in ("pitch_tau_s", "roll_tau_s", "z_tau_up_s", "z_tau_down_s", "yaw_rate_tau_s", "gps_walk_tau_s", "gps_rate_tau_s",
                      "gust_tau_s", "battery_endurance_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"vehicle.{name}: must be > 0")
