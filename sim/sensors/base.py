@@ -12,8 +12,9 @@ simulation read atan2(dy, dx) - yaw), working region (degraded_from_deg 75, degr
 angle noise grows linearly to that multiple at 90 deg; behind the face the reading is the mirrored angle
 with behind_sigma_deg noise and, with behind_chaos_prob, a uniform random angle), and the tag-orientation
 term (orientation_bias_deg_per_rad, alias orientation_error_deg_per_rad, and orientation_sigma_deg_per_rad:
-AoA bias and extra noise proportional to
-the angle between the tag's facing, tag_yaw + tag_facing_offset_rad, and the line of sight to the antenna).
+AoA bias and extra noise proportional to the angle between the tag's facing, tag_yaw +
+tag_facing_offset_rad, and the line of sight to the antenna). Non-finite inputs (a bug upstream) give no
+sample and are counted in ``counts["bad_input"]``, never an exception.
 """
 
 from __future__ import annotations
@@ -73,7 +74,7 @@ class UwbSensorBase:
         self.orientation_bias_rad_per_rad = r.float(bias_key, 0.0) * DEG
         self.orientation_sigma_rad_per_rad = r.float("orientation_sigma_deg_per_rad", 0.0, min_value=0.0) * DEG
         self.tag_facing_offset_rad = r.float("tag_facing_offset_rad", math.pi)
-        self.counts = {"blocks": 0, "dropouts": 0, "errors": 0, "ok": 0, "no_angle": 0}
+        self.counts = {"blocks": 0, "dropouts": 0, "errors": 0, "ok": 0, "no_angle": 0, "bad_input": 0}
         self._read_model_cfg(r)
         r.used.update(WORLD_KEYS)
         r.check_unknown()
@@ -121,7 +122,13 @@ class UwbSensorBase:
         if u < self.dropout_rate:
             self.counts["dropouts"] += 1
             return None
-        g = self.geometry(antenna_pos_ned, body_q, target_pos_ned, tag_yaw_rad)
+        try:
+            g = self.geometry(antenna_pos_ned, body_q, target_pos_ned, tag_yaw_rad)
+            if not (math.isfinite(g.range_m) and math.isfinite(g.aoa_rad) and math.isfinite(g.off_facing_rad)):
+                raise ValueError("non-finite geometry")
+        except (ValueError, TypeError, IndexError):
+            self.counts["bad_input"] += 1
+            return None
         if g.range_m > self.max_range_m:
             self.counts["dropouts"] += 1
             return None

@@ -125,3 +125,38 @@ def test_bad_sensor_cfg_names_the_key():
         build_uwb_sensor({"model": "lidar"})
     with pytest.raises(ValueError, match="aoa_sigma"):
         build_uwb_sensor({"model": "gaussian", "aoa_sigma": 2})
+
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+finite = st.floats(-50, 50, allow_nan=False)
+anyfloat = st.floats(allow_nan=True, allow_infinity=True)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    model=st.sampled_from(["gaussian", "firmware", "measured"]),
+    ant=st.tuples(finite, finite, finite),
+    tgt=st.tuples(finite, finite, finite),
+    q=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
+    yaw=st.one_of(st.none(), st.floats(-10, 10)),
+)
+def test_any_geometry_gives_a_valid_sample_or_none(model, ant, tgt, q, yaw):
+    s = build_uwb_sensor({"model": model, "orientation_bias_deg_per_rad": 5.0}, np.random.default_rng(0))
+    for block in range(3):
+        m = s.measure(1.0, block, ant, q, tgt, yaw)
+        if m is not None:
+            m.validate()  # finite, inside the schema's bounds
+            assert m.status in ("ok", "err")
+            if m.aoa_rad is not None:
+                assert abs(m.aoa_rad) <= math.pi / 2
+
+
+@settings(max_examples=60, deadline=None)
+@given(bad=st.tuples(anyfloat, anyfloat, anyfloat))
+def test_non_finite_input_is_counted_not_raised(bad):
+    s = build_uwb_sensor({"model": "firmware"}, np.random.default_rng(0))
+    m = s.measure(0.0, 0, [0, 0, 0], LEVEL, bad)
+    if not all(math.isfinite(v) for v in bad):
+        assert m is None and s.counts["bad_input"] == 1
