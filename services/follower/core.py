@@ -234,8 +234,9 @@ class FollowerCore:
             action, self._retry_at, self._retry_action = self._retry_action, None, None
             self._send(action, now)
         if self.mode == "arming" and self._phase == "stream" and now - self._stream_start >= c.stream_before_offboard_s:
-            self._phase = "offboard"
-            self._send("offboard", now)
+            if not self._abort_start_if_unready(now):
+                self._phase = "offboard"
+                self._send("offboard", now)
         if self.mode == "takeoff" and now - self._takeoff_start > c.takeoff_timeout_s:
             self._land(now, f"take-off height not reached within {c.takeoff_timeout_s:g} s")
         if self._land_at is not None and now >= self._land_at:
@@ -362,6 +363,19 @@ class FollowerCore:
         self._goto("arming", f"ready: streaming setpoints {self.config.stream_before_offboard_s:g} s before offboard")
         self._emit(now)
 
+    def _abort_start_if_unready(self, now: float) -> bool:
+        """Before offboard and before arm on the ground: data gone stale -> back to idle, start still pending."""
+        why = self._ready_why(now)
+        v = self.vehicle
+        if not why or (v is not None and (v.armed or _airborne(v))):
+            return False
+        self._pending = None
+        self._retry_at = None
+        self._stop_streaming()
+        self._start_pending = True
+        self._goto("idle", f"start-up stopped before arming: {why}; start pending")
+        return True
+
     def _hover(self, cause: str, reason: str, now: float) -> None:
         self.controller.reset()
         self._hover_cause = cause
@@ -442,8 +456,9 @@ class FollowerCore:
     def _on_accepted(self, action: str, now: float) -> None:
         self._attempts.pop(action, None)
         if action == "offboard" and self.mode == "arming":
-            self._phase = "arm"
-            self._send("arm", now)
+            if not self._abort_start_if_unready(now):
+                self._phase = "arm"
+                self._send("arm", now)
         elif action == "arm" and self.mode == "arming":
             self._phase = ""
             self._takeoff_start = now

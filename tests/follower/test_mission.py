@@ -61,6 +61,22 @@ def test_startup_streams_one_second_then_offboard_then_arm_then_takeoff_then_fol
     assert abs(-rig.z - 2.0) <= rig.config.takeoff_tolerance_m
 
 
+def test_startup_stops_before_arming_when_uwb_goes_stale_and_resumes_when_back():
+    rig = Rig()
+    rig.state()
+    rig.uwb()
+    assert rig.core.mode == "arming"
+    for _ in range(10):
+        rig.step(uwb=False)  # the UWB stops during the 1 s stream
+    assert rig.core.mode == "idle" and "UWB" in rig.core.reason
+    assert rig.actions() == []  # neither offboard nor arm
+    n = len(rig.setpoints())
+    rig.step(uwb=False)
+    assert len(rig.setpoints()) == n  # the stream stopped
+    rig.run_until("follow")
+    assert rig.actions() == ["offboard", "arm"]
+
+
 def test_takeoff_needs_the_tolerance():
     rig = Rig()
     rig.run_until("takeoff")
