@@ -21,11 +21,11 @@ def state(x=0.0, y=0.0, yaw=0.0, vx=0.0, vy=0.0, t=0.0):
 
 
 def meas(t, target, drone, yaw, block):
-    """A perfect sample (slant range; array angle) of a tag on the ground seen from a drone at 2 m."""
+    """A perfect sample of a tag on the ground seen from a level drone at 2 m: slant range, and the planar
+    azimuth (the paper's simulated sensor, which the uwbf-sim preset's tracker profile expects)."""
     d = np.array([target[0] - drone[0], target[1] - drone[1], 2.0])
     az = math.atan2(d[1], d[0]) - yaw
-    el = math.atan2(2.0, math.hypot(d[0], d[1]))
-    return MountedMeasurement(stamp=t, block=block, range_m=float(np.linalg.norm(d)), aoa_rad=math.asin(math.cos(el) * math.sin(az)))
+    return MountedMeasurement(stamp=t, block=block, range_m=float(np.linalg.norm(d)), aoa_rad=az)
 
 
 def feed(ctrl, target_fn, drone, yaw, n, t0=0.0):
@@ -39,6 +39,10 @@ def feed(ctrl, target_fn, drone, yaw, n, t0=0.0):
 def test_registry_builds_it():
     c = make_controller("uwbf", cfg())
     assert isinstance(c, Controller) and c.name == "uwbf"
+    assert c.tracker.params.aoa_geometry == "planar" and c.tracker.params.average_n == 1  # uwbf-sim profile
+    real = make_controller("uwbf", load_preset("uwbf-real"))
+    assert real.tracker.params.aoa_geometry == "array" and real.tracker.params.average_n == 10  # the device
+    assert real.tracker.params.tag_height_m == 0.45 and real.tracker.params.antenna_height_m == 0.24
 
 
 def test_far_static_target_approach_and_face_it():

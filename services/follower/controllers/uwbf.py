@@ -23,9 +23,11 @@ Loss of measurements: between samples the tracker predicts (covariance grows) an
 following the prediction; the core hovers after ``hover_after_s`` and lands after ``land_after_s`` (the
 uwbf presets give a longer predict phase: 1.5 s, then hover, land at 4 s).
 
-Tracker settings come from the FollowerConfig fields named ``tracker_<TrackerParams field>`` when the
-config has them (else the defaults below); tag and antenna heights, and ``calibration_file``, always
-come from the config.
+Tracker settings: TRACKER_DEFAULTS (the real device: array angle, PAVRG 10), then the sensor profile
+of the paper's simulation presets (PROFILE_BY_PRESET: planar angle, white noise), then the FollowerConfig
+fields named ``tracker_<TrackerParams field>`` when the config has them; tag and antenna heights, and
+``calibration_file``, always come from the config. The tracker must match the sensor: a moving-average
+sensor read as white makes the heading loop unstable (the lagged angle follows the drone's own yaw).
 """
 
 from __future__ import annotations
@@ -47,23 +49,33 @@ LAW_DEFAULTS = {
     "max_dt_s": 0.5,
     "yaw_deadband_rad": math.radians(3.0),  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
 }
-# Tracker defaults for the follower: white angle noise (gaussian sensor or a device set to PAVRG 1).
+# What the tracker must know about the sensor: how the angle is formed (array / planar) and the
+# firmware's moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default).
 TRACKER_DEFAULTS = TrackerParams(
     accel_psd_m2_s3=0.3,
     range_sigma_m=0.03,
-    aoa_sigma_rad=math.radians(3.0),
-    average_n=1,
+    aoa_sigma_rad=math.radians(2.0),
+    average_n=10,
     aoa_cone_rad=math.radians(60.0),
+    aoa_geometry="array",
 )
+# Stop-gap until FollowerConfig carries tracker_* fields: the paper's simulation presets pair with the
+# paper's simulated sensor (planar azimuth, white noise, no averaging). Explicit tracker_* fields win.
+PROFILE_BY_PRESET = {
+    "paper-sim": {"aoa_geometry": "planar", "average_n": 1, "aoa_sigma_rad": math.radians(3.0)},
+    "uwbf-sim": {"aoa_geometry": "planar", "average_n": 1, "aoa_sigma_rad": math.radians(3.0)},
+}
 
 
 def _tracker_params(config: FollowerConfig) -> TrackerParams:
-    over = {}
+    """Tracker settings: defaults < the preset's sensor profile < FollowerConfig.tracker_* fields; the
+    heights always from the config (ground at the take-off point)."""
+    over = dict(PROFILE_BY_PRESET.get(config.name, {}))
     for f in fields(TrackerParams):
         v = getattr(config, "tracker_" + f.name, None)
         if v is not None:
             over[f.name] = v
-    if over.get("aoa_sigma_rad") is None and getattr(config, "tracker_aoa_sigma_deg", None) is not None:
+    if getattr(config, "tracker_aoa_sigma_deg", None) is not None:
         over["aoa_sigma_rad"] = math.radians(float(config.tracker_aoa_sigma_deg))
     p = replace(TRACKER_DEFAULTS, **over)
     return replace(p, tag_height_m=config.tag_height_m, antenna_height_m=config.antenna_height_m, ground_z_m=0.0)
