@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import sys
 import math
 import os
 import threading
@@ -524,3 +525,52 @@ def run_emulator_thread(vehicle: Any, connect: str = "udpout:127.0.0.1:14540", h
                         rate_hz: float = 100.0, **kw) -> EmulatorThread:
     """Starts an EmulatorThread (call ``.stop()`` when done)."""
     return EmulatorThread(vehicle, connect, home, rate_hz, **kw)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m sim.devices.mavlink_vehicle`: a simulated PX4 on UDP for a gateway or a ground station."""
+    import argparse
+    import signal
+
+    from sim.vehicle import VehicleModel, VehicleParams
+
+    ap = argparse.ArgumentParser(prog="python -m sim.devices.mavlink_vehicle", description=main.__doc__.split(": ", 1)[1])
+    ap.add_argument("--connect", default="udpout:127.0.0.1:14540", help="pymavlink link (default udpout:127.0.0.1:14540, PX4 SITL's API port)")
+    ap.add_argument("--home", default=",".join(str(v) for v in DEFAULT_HOME), help="origin lat,lon,alt_m (default PX4 SITL's)")
+    ap.add_argument("--rate-hz", type=float, default=100.0, help="model steps per second (default 100)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a PX4 parameter, e.g. COM_OBL_RC_ACT=4 (repeatable)")
+    ap.add_argument("--estimate", choices=["mocap", "gps"], default="mocap")
+    a = ap.parse_args(argv)
+    try:
+        home = tuple(float(v) for v in a.home.split(","))
+        if len(home) != 3:
+            raise ValueError
+    except ValueError:
+        print(f"--home: {a.home!r} is not lat,lon,alt_m", file=sys.stderr)
+        return 2
+    params = VehicleParams(estimate=a.estimate)
+    for item in a.param:
+        name, sep, value = item.partition("=")
+        try:
+            num = float(value)
+        except ValueError:
+            num = None
+        if not sep or num is None or not name.isupper():
+            print(f"--param: {item!r} is not NAME=NUMBER", file=sys.stderr)
+            return 2
+        params.px4[name] = int(num) if num.is_integer() and "." not in value else num
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname).1s %(name)s: %(message)s")
+    stop = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+    th = run_emulator_thread(VehicleModel(params), a.connect, home, a.rate_hz)
+    log.info("simulated PX4 on %s (home %s)", a.connect, home)
+    try:
+        stop.wait()
+    finally:
+        th.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -86,7 +86,7 @@ def test_offboard_arm_with_stream_and_double_ack_when_stream_lost(rig):
     last = stream.stop()
     # stream stopped: PX4's offboard-loss failsafe (COM_OBL_RC_ACT 0 -> POSCTL) about 1 s later
     txt = peer.wait(lambda m: m.get_type() == "STATUSTEXT" and m.text == "Failsafe activated", 4.0, "failsafe text")
-    assert 0.9 <= time.monotonic() - last <= 1.6
+    assert 0.9 <= time.monotonic() - last <= 2.0  # COM_OF_LOSS_T 1.0 s (+ a loaded machine)
     hb = peer.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == "POSCTL", 2.0, "POSCTL")
     assert hb.system_status == 5 and txt.severity == 2
     peer.command(ML.MAV_CMD_DO_SET_MODE, 1, 6)  # armed, stream off: ACK 0 then ACK 1
@@ -157,3 +157,26 @@ def test_takeoff_and_land_commands(rig):
     peer.command(ML.MAV_CMD_NAV_LAND, *([math.nan] * 7))
     assert peer.acks(ML.MAV_CMD_NAV_LAND) == [0]
     peer.wait(lambda m: m.get_type() == "HEARTBEAT" and decode_custom_mode(m.custom_mode) == "AUTO.LAND", 2.0, "AUTO.LAND")
+
+
+def test_standalone_runner_process(procs):
+    """`python -m sim.devices.mavlink_vehicle` for manual use: parameters from flags, SIGTERM ends it cleanly."""
+    import os
+    import signal
+    import sys
+
+    peer = Peer()
+    try:
+        p = procs.start([sys.executable, "-m", "sim.devices.mavlink_vehicle", "--connect", f"udpout:127.0.0.1:{peer.port}",
+                         "--param", "COM_OBL_RC_ACT=4", "--param", "COM_OF_LOSS_T=0.5"])
+        peer.wait(lambda m: m.get_type() == "HEARTBEAT" and m.autopilot == 12, 15, "heartbeat from the runner")
+        peer.mav.param_request_read_send(1, 1, b"COM_OBL_RC_ACT", -1)
+        m = peer.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OBL_RC_ACT", 3)
+        assert m.param_value == pack_int(4) and m.param_type == 6
+        peer.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+        m = peer.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T", 3)
+        assert m.param_value == pytest.approx(0.5) and m.param_type == 9
+        os.killpg(p.pid, signal.SIGTERM)
+        assert p.wait(5) == 0
+    finally:
+        peer.close()

@@ -166,10 +166,10 @@ def test_session_commands_setpoints_failsafe(rig_factory, bus, zsession):
     # the follower dies: forwarding stops, PX4's own failsafe (COM_OBL_RC_ACT 0: POSCTL) acts ~1 s later
     n_events = len(rig.events)
     last = sp.stop()
-    ev = rig.wait_event(lambda e: e.kind == "mode_change" and e.text == "POSCTL", 5, "failsafe mode change", since=n_events)
+    rig.wait_event(lambda e: e.kind == "failsafe", 5, "failsafe event", since=n_events)
     delay = time.monotonic() - last
-    assert 0.9 <= delay <= 2.5
-    rig.wait_event(lambda e: e.kind == "failsafe", 2, "failsafe event", since=n_events)
+    assert 0.9 <= delay <= 2.2  # COM_OF_LOSS_T 1.0 s
+    rig.wait_event(lambda e: e.kind == "mode_change" and e.text == "POSCTL", 3, "failsafe mode change", since=n_events)
     assert any(e.kind == "status_text" and e.text == "Failsafe activated" for e in rig.events[n_events:])
     rig.wait_state(lambda s: s.flight_mode == "POSCTL" and s.armed, 2, "POSCTL state")
     log = list(rig.emu.emu.setpoint_log)
