@@ -32,6 +32,11 @@ DEG = math.pi / 180.0
 HALF_PI = math.pi / 2
 # keys of the [sensor] table that belong to the world (block pacing, mounting), not to the model
 WORLD_KEYS = ("tag_height_m", "rate_hz", "block_period_s", "antenna_height_m", "antenna_offset_m", "seed")
+# every model's own keys (gaussian, firmware, measured): a model ignores the others' keys
+OTHER_MODEL_KEYS = (
+    "range_sigma_m", "aoa_sigma_deg", "range_bias_m", "aoa_bias_deg", "channel", "pavrg", "pdoaoff_deg",
+    "pdoa_offset_deg", "pdoa_sigma_deg", "wrap_shift_deg", "distance_offset", "params_file",
+)
 
 
 class Geometry:
@@ -77,6 +82,10 @@ class UwbSensorBase:
         self.counts = {"blocks": 0, "dropouts": 0, "errors": 0, "ok": 0, "no_angle": 0, "bad_input": 0}
         self._read_model_cfg(r)
         r.used.update(WORLD_KEYS)
+        # keys of the other models are ignored (so `--sensor MODEL` can swap the model of a scenario's table);
+        # anything else is a typo and refused
+        self.ignored_keys = sorted(k for k in cfg if k in OTHER_MODEL_KEYS and k not in r.used)
+        r.used.update(OTHER_MODEL_KEYS)
         r.check_unknown()
 
     # --- model hooks ----------------------------------------------------------------------------------

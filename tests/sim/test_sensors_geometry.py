@@ -160,3 +160,13 @@ def test_non_finite_input_is_counted_not_raised(bad):
     m = s.measure(0.0, 0, [0, 0, 0], LEVEL, bad)
     if not all(math.isfinite(v) for v in bad):
         assert m is None and s.counts["bad_input"] == 1
+
+
+def test_models_ignore_the_other_models_keys_but_refuse_typos():
+    table = {"model": "measured", "channel": 5, "range_sigma_m": 0.02, "aoa_sigma_deg": 2.0, "pavrg": 10}
+    for model in ("gaussian", "firmware", "measured"):
+        s = build_uwb_sensor({**table, "model": model}, np.random.default_rng(0))
+        assert s.model == model
+    assert build_uwb_sensor({**table, "model": "measured"}).ignored_keys == ["aoa_sigma_deg", "range_sigma_m"]
+    with pytest.raises(ValueError, match="chanel"):
+        build_uwb_sensor({"model": "firmware", "chanel": 5})
