@@ -23,6 +23,8 @@ from services.uwb_driver.reports import BlockReport, DeviceEvent, ParseError, Re
 Item = UwbMeasurement | Reply | DeviceEvent
 _DEG = math.pi / 180.0
 _CONTROL = re.compile(r"[\x00-\x08\x0a-\x1f\x7f]")
+# the CLI's prompt and the echo of a command typed at it (not an error, not a reply)
+_ECHO = re.compile(r"^(>\s*)?(STOP|PAVRG|PDOAOFF|ANTENNA|SAVE|INITF|RESPF|LISTENER|CALKEY|LISTCAL|DIAG|STAT|VERSION|HELP|\?|UART|RESTORE|TXPOWER|XTALTRIM|UWBCFG|THREAD|SETAPP)(\s.*)?$", re.IGNORECASE)
 
 
 @dataclass
@@ -150,6 +152,9 @@ class ReportParser:
         if reply is not None:
             self.stats.replies += 1
             return [reply]
+        if s == ">" or _ECHO.match(s):
+            self.stats.events += 1
+            return [DeviceEvent("echo", s[:80])]
         raise ParseError("unrecognised", s[:40])
 
     def _abandon_open(self) -> None:

@@ -61,7 +61,7 @@ class Reply:
 class DeviceEvent:
     """A line that is neither a measurement nor a reply: session stopped / session status."""
 
-    kind: str  # "session_stopped", "session_status", "diagnostics"
+    kind: str  # "session_stopped", "session_status", "diagnostics", "echo" (a command echoed by the CLI)
     text: str
 
 

@@ -61,7 +61,7 @@ class Settings(CommonSettings, kw_only=True):
             raise ValueError("reconnect_max_s must be >= reconnect_min_s - at `$.reconnect_max_s`")
         if self.initf is not None:
             words = self.initf.split()
-            bad = [w for w in words if not re.match(r"^-?[A-Za-z0-9_=:,x.-]+$", w)]
+            bad = [w for w in words if not re.match(r"^-?[A-Za-z0-9_=:,.\[\]-]+$", w)]
             if bad:
                 raise ValueError(f"initf holds characters the device would not accept: {bad} - at `$.initf`")
 

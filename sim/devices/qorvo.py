@@ -41,7 +41,7 @@ SDK11_STATUSES = {
     "rx_mac_ie_missing",
 }
 _CALKEY = re.compile(r"^ant_pair0\.ch(5|9)\.pdoa\.offset$")
-_INITF11_OPT = re.compile(r"^-([A-Z_]+)=(-?[0-9A-Fa-fx:,]+)$")
+_INITF11_OPT = re.compile(r"^-([A-Z_]+)(=(-?[0-9A-Fa-fx:,]+|\[[0-9,]+\]|[A-Z_]+))?$")
 
 
 def js(body: str) -> str:

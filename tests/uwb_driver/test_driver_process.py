@@ -200,8 +200,9 @@ def test_followed_tag_only_unless_all(procs, router, bus, link):
         assert len(got) >= 3 and {m.tag for m in got} == {"0x0002"}
         stop(drv)
     with QorvoEmulator(link, "1.1") as emu:
-        drv = start_driver(procs, router, link, "--firmware", "1.1", "--tag", "all")
+        drv = start_driver(procs, router, link, "--firmware", "1.1", "--tag", "all", "--initf=-MULTI -ADDR=3 -PADDR=[1,2] -CHAN=5")
         wait_for(lambda: emu.running, 15, what="INITF")
+        assert emu.initf_args == ["-MULTI", "-ADDR=3", "-PADDR=[1,2]", "-CHAN=5"]
         deadline = time.monotonic() + 8
         got = []
         while time.monotonic() < deadline and len({m.tag for m in got}) < 2:

@@ -212,3 +212,21 @@ def test_every_output_survives_the_wire():
     p = ReportParser()
     for m in only(p.feed(L10 + NTF + sdk10(2000, '"Addr":"0x0001","Status":"Err"'), 1.0)):
         assert decode(encode(m), key="uwbf/uav1/uwb/measurement") == m
+
+
+def test_real_world_1_1_quirks_prompt_echo_and_stray_cr():
+    """As captured from real SDK 1.1 boards: a stray CR before the measurement line, echoed commands,
+    the prompt, 'error unknown command', and a sequence_number that differs from block_index."""
+    p = ReportParser()
+    text = (
+        b"> STOP\r\n\r\nok\r\nreps\r\nerror unknown command\r\n"
+        b"SESSION_INFO_NTF: {session_handle=1, sequence_number=0, block_index=386, n_measurements=1\n"
+        b'\r [mac_address=0x0001, status="SUCCESS", distance[cm]=210, RSSI[dBm]=-78.0]}\r\n'
+        b"SESSION_STATUS_NTF: {state=\"ACTIVE\", reason=\"State change with session management commands\"}\r\n"
+    )
+    items = p.feed(text, 1.0)
+    (m,) = only(items)
+    assert m.block == 386 and m.range_m == 2.1 and m.rssi_dbm == -78.0
+    replies = only(items, Reply)
+    assert [r.kind for r in replies] == ["ok", "error"]
+    assert p.stats.bad_reasons == {"unrecognised": 1}  # only the typo "reps" is unknown
