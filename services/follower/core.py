@@ -110,6 +110,7 @@ class FollowerCore:
         self._last_emit_t: float | None = None
         self._last_sp: VehicleSetpoint | None = None
         self._ctrl_status: dict[str, Any] = {}
+        self._fc_said: tuple[float, str] | None = None  # (now, text) of the latest failsafe / warning
         self._out = FollowerOutput()
 
     # --- inputs ---------------------------------------------------------------------------------------------
@@ -198,6 +199,9 @@ class FollowerCore:
     def on_vehicle_event(self, msg: VehicleEvent, now: float) -> FollowerOutput:
         """The final result of one of the follower's commands (other events are ignored here)."""
         self._out = FollowerOutput()
+        if msg.kind in ("failsafe", "mode_change") or (msg.kind == "status_text" and msg.severity is not None and msg.severity <= 4):
+            if msg.text:
+                self._fc_said = (now, msg.text)  # quoted in the reason of a takeover that follows
         p = self._pending
         if msg.kind != "command_result" or p is None or msg.command_id != p.id:
             return self._out
@@ -391,6 +395,8 @@ class FollowerCore:
                 self._goto("follow", "UWB and vehicle state fresh again")
 
     def _to_pilot(self, reason: str, now: float) -> None:
+        if self._fc_said is not None and now - self._fc_said[0] <= 2.0:
+            reason += f" (flight controller: {self._fc_said[1][:80]})"
         self.controller.reset()
         self._stop_streaming()
         self._pending = None

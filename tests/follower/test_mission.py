@@ -240,6 +240,18 @@ def test_pilot_takeover_stops_commanding_until_operator_start():
     assert rig.actions()[n_cmd:] == ["offboard", "arm"]
 
 
+def test_failsafe_mode_change_is_reported_with_the_flight_controllers_words():
+    from schemas.vehicle import VehicleEvent
+
+    rig = follow_rig()
+    rig.core.on_vehicle_event(VehicleEvent(stamp=rig.t, kind="failsafe", severity=2, text="Failsafe: offboard lost, landing"), rig.t)
+    rig.flight_mode = "AUTO.LAND"
+    rig.state()
+    assert rig.core.mode == "pilot"
+    assert "AUTO.LAND" in rig.core.reason and "offboard lost" in rig.core.reason
+    assert "land" not in rig.actions()
+
+
 def test_own_land_is_not_a_takeover_and_never_disarms():
     rig = follow_rig()
     rig.control("land")
