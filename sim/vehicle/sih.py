@@ -197,6 +197,8 @@ def yaw_metrics(t: np.ndarray, yaw: np.ndarray, t0: float, target: float, length
     y0 = float(yw[0])
     dy = wrap_pi(target - y0)
     rel = np.unwrap(yw) - y0  # progress from the start
+    if abs(abs(dy) - math.pi) < 0.05 and len(rel):  # half a turn: whichever way it went
+        dy = math.copysign(abs(dy), float(rel[np.argmax(np.abs(rel))]))
     frac = rel / dy
     moved = np.nonzero(np.abs(rel) > math.radians(2.0))[0]
     rate = _smooth_rate(tw, np.unwrap(yw))
