@@ -258,6 +258,11 @@ def test_gcs_forwarding_and_sigterm(rig_factory):
         ack = gcs.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 511 and m.target_system == 255, 5, "ack to the GCS")
         assert ack.result == 0
         assert rig.emu.emu.received.get("PARAM_REQUEST_READ", 0) >= 1 and rig.emu.emu.gcs_seen
+        # a setpoint stamped 5 s ago is no proof that the follower lives: refused
+        n_sp = len(rig.emu.emu.setpoint_log)
+        rig.bus.publisher("vehicle/setpoint").put(VehicleSetpoint(stamp=time.time() - 5.0, vx_m_s=0.0, vy_m_s=0.0, z_m=-2.0))
+        ev = rig.wait_event(lambda e: e.kind == "setpoint_refused", 3, "stale setpoint refused")
+        assert ev.text.startswith("stale") and len(rig.emu.emu.setpoint_log) == n_sp
         # SIGTERM: clean exit within 2 s
         t0 = time.monotonic()
         os.killpg(rig.gw.pid, signal.SIGTERM)
