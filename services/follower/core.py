@@ -260,6 +260,9 @@ class FollowerCore:
             self._land(now, "UWB stale: " + ("no measurement" if age is None else f"latest valid sample {age:.2f} s old"))
         self._check_resume(now)
         self._maybe_start(now)
+        if self.mode == "idle" and not self._start_pending:
+            why = self._ready_why(now)
+            self._goto("idle", f"not ready: {why}" if why else "ready; waiting for an operator start")
         if self._streaming and self._out.setpoint is None:
             self._emit(now)
         self._out.status = self._status(now)

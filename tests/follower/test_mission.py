@@ -32,6 +32,7 @@ def test_without_auto_start_nothing_happens_until_operator_start():
     for _ in range(30):
         rig.step()
     assert rig.core.mode == "idle" and rig.commands() == [] and rig.setpoints() == []
+    assert rig.last_status().reason == "ready; waiting for an operator start"
     rig.control("start")
     assert rig.core.mode == "arming"
 
