@@ -155,3 +155,15 @@ def test_roundtrip_through_real_qtm_client(lab_frame):
             assert same_quat(matrix_to_quat(r), q, tol=1e-5)
             assert math.degrees(yaw_of(r)) == pytest.approx(yaw_deg, abs=1e-3)
             assert lab_pose_to_ned((tpos.x, tpos.y, tpos.z), trot.matrix, lab_frame) is None  # untracked: NaN
+
+
+def test_body_convention_setting():
+    """A z-up lab whose body was defined FRD (x forward, y right, z down): level, facing north."""
+    m = [0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0]  # columns: x north, y east, z down (in ENU)
+    _, r = lab_pose_to_ned((0, 0, 0), m, "zup", "frd")
+    assert np.allclose(r, np.eye(3))
+    # the same matrix read as an FLU body is upside down (roll 180 deg): the setting matters
+    _, r_flu = lab_pose_to_ned((0, 0, 0), m, "zup", "flu")
+    assert math.degrees(abs(math.atan2(r_flu[2, 1], r_flu[2, 2]))) == pytest.approx(180.0)
+    with pytest.raises(ValueError, match="body_convention"):
+        lab_pose_to_ned((0, 0, 0), m, "zup", "nwu")
