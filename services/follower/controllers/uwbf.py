@@ -6,7 +6,9 @@ Each UWB sample updates the tracker (services.follower.tracker) with the vehicle
 10 Hz tick between samples then commands, from the tracker's prediction at ``now``:
 
 * stand-off point  p_sp = p_t + D u,  u = unit vector from the target to the drone (line of sight);
-* velocity         v = v_t (feed-forward) + Kp e + Ki int(e) + Kd (v_t - v_drone),  e = p_sp - p_drone;
+* velocity         v = v_sp + Kp e + Ki int(e) + Kd (v_sp - v_drone),  e = p_sp - p_drone, where the
+                   feed-forward v_sp = d(p_sp)/dt = v_t + D du/dt (the target's velocity, weighted by the
+                   tracker's confidence in it, plus the turning of the line of sight);
 * yaw              toward the predicted target (bearing atan2 of p_t - p_drone);
 * limits           |v| <= max_speed_m_s, |dv/dt| <= max_accel, no approach inside min_distance_m.
 
@@ -47,7 +49,9 @@ LAW_DEFAULTS = {
     "max_accel_m_s2": 3.0,  # limit on the change of the commanded velocity, m/s^2
     "integral_limit_m_s": 0.3,  # |Ki * integral| at most this, m/s
     "max_dt_s": 0.5,
-    "yaw_deadband_rad": math.radians(3.0),  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
+    "yaw_deadband_rad": math.radians(3.0),
+    "behind_blend_m_s": 0.0,
+    "ff_caution": 1.0,  # feed-forward gain = s^2 / (s^2 + this * velocity variance)  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
 }
 # What the tracker must know about the sensor: how the angle is formed (array / planar) and the
 # firmware's moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default).
@@ -135,7 +139,20 @@ class UwbfController:
             u = rel / dist
         else:
             u = -np.array([math.cos(vehicle.yaw_rad), math.sin(vehicle.yaw_rad)])
-        p_sp = p_t + c.following_distance_m * u
+        # stand-off direction: the line of sight, blended toward "behind the target's velocity" when it walks
+        # fast and surely (law "behind_blend_m_s": speed of the full blend; 0 = line of sight only)
+        u_sp = u
+        speed_t0 = float(np.hypot(v_t[0], v_t[1]))
+        vb = self.law["behind_blend_m_s"]
+        if vb > 0 and speed_t0 > 0.3:
+            w = min(1.0, (speed_t0 - 0.3) / max(vb - 0.3, 1e-3))
+            behind = -v_t / speed_t0
+            if float(behind @ u) > 0.0:  # never swing across the target: only when the drone is already behind
+                b = w * behind + (1 - w) * u
+                nb = float(np.hypot(b[0], b[1]))
+                if nb > 1e-6:
+                    u_sp = b / nb
+        p_sp = p_t + c.following_distance_m * u_sp
         e = p_sp - p_d
         dt = c.nominal_dt_s if self._t_prev is None else min(max(now - self._t_prev, 0.0), self.law["max_dt_s"])
 
@@ -149,10 +166,10 @@ class UwbfController:
 
         # feed-forward weighted by how sure the tracker is of the target's velocity (Wiener-style gain):
         # a velocity estimate within its own noise is not fed forward (it would excite the yaw/estimate loop)
-        pv = float(cov[2, 2] + cov[3, 3])
+        pv = float(cov[2, 2] + cov[3, 3]) * self.law["ff_caution"]
         k_ff = speed_t**2 / (speed_t**2 + pv) if speed_t > 0 else 0.0
         v_ff = k_ff * v_t
-        v_pd = c.kp * e + c.kd * (v_t - v_d)
+        v_pd = c.kp * e + c.kd * (v_ff - v_d)
         v_i = c.ki * self._integral
         v = v_ff + v_pd + v_i
         saturated = float(np.hypot(v[0], v[1])) > c.max_speed_m_s
