@@ -33,6 +33,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def wait_port(port: int, timeout_s: float = 15.0) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -149,9 +155,6 @@ def main(argv: list[str] | None = None) -> int:
     if not args.speed > 0:
         print("uwbf sim: setting `speed` (--speed) must be > 0", file=sys.stderr)
         return 2
-    if args.devices:
-        print("uwbf sim: --devices is not available yet (needs the device emulators and drivers)", file=sys.stderr)
-        return 2
     speed = 1.0 if args.devices else args.speed
     if args.devices and args.speed != 1.0:
         print("uwbf sim: --devices runs at 1x on the wall clock (real drivers read real ports); ignoring --speed", file=sys.stderr)
@@ -188,11 +191,14 @@ def main(argv: list[str] | None = None) -> int:
         bus = Bus(session, "uav1")
         rec = TraceRecorder()
         clock = {"t": 0.0, "running": True, "seen": False}
+        offsets: list[float] = []  # device level: wall time of arrival - sim time of each clock sample
         ended = threading.Event()
 
         def on_clock(r):
             clock["t"] = r.msg.stamp
             clock["seen"] = True
+            if args.devices and r.msg.stamp > 0:
+                offsets.append(time.time() - r.msg.stamp)
             if not r.msg.running:
                 clock["running"] = False
                 ended.set()
@@ -203,9 +209,22 @@ def main(argv: list[str] | None = None) -> int:
         fol_args = ["follower", *common, "--clock", "sim", "--auto-start", "--config", sc.config, "--controller", sc.controller]
         for k, v in sc.follower_overrides.items():
             fol_args += ["--set", f"{k}={v}"]
-        children.append(Child("follower", uwbf_argv(*fol_args), log_dir))
         world_args = ["sim-world", *common, "--scenario", str(scen_path), "--speed", str(speed), "--wait-follower-s", "60"]
-        children.append(Child("sim-world", uwbf_argv(*world_args), log_dir))
+        if args.devices:
+            # device level: the world feeds emulators; the real drivers read them and publish; all on the wall clock
+            fol_args.remove("--clock")
+            fol_args.remove("sim")
+            uwb_link = str(out / "ttyUWB")
+            mav_port, qtm_port = free_udp_port(), free_port()
+            world_args += ["--devices", "--uwb-link", uwb_link, "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--qtm-port", str(qtm_port)]
+            children.append(Child("sim-world", uwbf_argv(*world_args), log_dir))
+            children.append(Child("uwb-driver", uwbf_argv("uwb-driver", *common, "--port", uwb_link, "--firmware", "1.0", "--channel", str(int(sc.sensor.get("channel", 5)))), log_dir))
+            children.append(Child("px4-gateway", uwbf_argv("px4-gateway", *common, "--mavlink", f"udpin:127.0.0.1:{mav_port}"), log_dir))
+            children.append(Child("mocap-bridge", uwbf_argv("mocap-bridge", *common, "--qtm-host", "127.0.0.1", "--qtm-port", str(qtm_port), "--publish-vision"), log_dir))
+            children.append(Child("follower", uwbf_argv(*fol_args), log_dir))
+        else:
+            children.append(Child("follower", uwbf_argv(*fol_args), log_dir))
+            children.append(Child("sim-world", uwbf_argv(*world_args), log_dir))
         if args.viewer != "none" and viewer_available():
             v_args = ["viewer", *common, "--clock", "sim"]
             if args.viewer == "record":
@@ -255,6 +274,10 @@ def main(argv: list[str] | None = None) -> int:
     if rec is None:
         return 1
     traces = rec.traces()
+    if args.devices and offsets:
+        # the drivers stamp with the wall clock: put the samples on the scenario's timeline (the world's clock
+        # samples arrive within a millisecond or so; the smallest offset is the least delayed one)
+        traces = traces.shifted(min(offsets))
     spec = metric_spec(sc, fcfg)
     from sim.evaluate.metrics import compute_metrics
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 
@@ -53,6 +53,13 @@ class Settings(CommonSettings, kw_only=True):
     lead_nudge_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0, description="wall time without news from the follower after which the bound moves on by one tick (0: never), s")] = 0.25
     wait_follower_s: Annotated[float, msgspec.Meta(ge=0.0, le=600.0, description="hold t=0 until a follower is alive, up to this wall time, s")] = 0.0
     state_rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=100.0, description="vehicle/state and truth rate, Hz of sim time")] = 50.0
+    # --- device level (--devices): feed the emulators, the real drivers publish -------------------------------
+    devices: Annotated[bool, msgspec.Meta(description="device level: feed a Qorvo pty, a MAVLink vehicle and a fake QTM server (1x wall clock)")] = False
+    uwb_link: Annotated[str, msgspec.Meta(min_length=1, description="device level: path of the Qorvo pty's symlink")] = "/tmp/uwbf-ttyUWB"
+    uwb_generation: Annotated[Literal["1.0", "1.1"], msgspec.Meta(description="device level: Qorvo firmware generation")] = "1.0"
+    mavlink: Annotated[str, msgspec.Meta(description="device level: MAVLink vehicle link (the gateway listens on the other end)")] = "udpout:127.0.0.1:14540"
+    qtm_port: Annotated[int, msgspec.Meta(ge=1, le=65535, description="device level: fake QTM RT server port")] = 22223
+    qtm_lab_frame: Annotated[Literal["zup", "zdown"], msgspec.Meta(description="device level: the fake QTM's lab frame")] = "zup"
 
 
 class FollowerWatch:
@@ -142,6 +149,8 @@ def body(ctx: ServiceContext, sc) -> None:
     fcfg = follower_config(sc)
     world = World(sc, s.seed, state_period_s=1.0 / s.state_rate_hz, follower_cfg=fcfg)
     bus = ctx.bus
+    if s.devices:
+        return body_devices(ctx, sc, world)
     p_clock = BlockingPublisher(bus, SIM_CLOCK, SimClock)
     p_uwb = BlockingPublisher(bus, "uwb/measurement")
     p_state = BlockingPublisher(bus, "vehicle/state")
@@ -212,6 +221,62 @@ def body(ctx: ServiceContext, sc) -> None:
             live_sub.undeclare()
         except Exception:
             pass
+
+
+def body_devices(ctx: ServiceContext, sc, world) -> None:
+    """Device level: the world at 1x on the wall clock feeds the emulators; the real drivers publish."""
+    from sim.devices.mavlink_vehicle import MavlinkVehicleEmulator
+    from sim.devices.qorvo import QorvoEmulator
+    from sim.devices.qtm_server import FakeQtmServer
+
+    s: Settings = ctx.settings
+    if s.speed != 1.0:
+        ctx.log.warning("device level runs at 1x on the wall clock (real drivers read real ports); ignoring speed %g", s.speed)
+    p_clock = BlockingPublisher(ctx.bus, SIM_CLOCK, SimClock)  # progress and the end only: services run on the wall clock
+    watch = FollowerWatch()
+    live_sub = ctx.session.liveliness().declare_subscriber(alive_key(s.vehicle, "follower"), watch.on_token, history=True)
+    uwb = QorvoEmulator(s.uwb_link, s.uwb_generation).start()
+    qtm = FakeQtmServer(port=s.qtm_port, lab_frame=s.qtm_lab_frame).start()
+    mav = MavlinkVehicleEmulator(world.vehicle, connect=s.mavlink)
+    ctx.health.update({"scenario": sc.name, "seed": world.seed, "devices": True, "uwb_link": s.uwb_link, "qtm_port": qtm.port})
+    fed = 0
+    try:
+        tv, tt = world.vehicle.truth(0.0), world.target_truth(0.0)
+        qtm.update("drone", (tv.x_m, tv.y_m, tv.z_m), tv.q)
+        qtm.update("target", (tt.x_m, tt.y_m, tt.z_m), tt.q)
+        mav.service(0.0, events=[])
+        if s.wait_follower_s > 0:
+            deadline = time.monotonic() + s.wait_follower_s
+            while not watch.alive and time.monotonic() < deadline and not ctx.stop.is_set():
+                p_clock.put(SimClock(stamp=0.0, speed=1.0, running=True))
+                ctx.stop.wait(0.05)
+        wall0 = time.monotonic()
+        while not ctx.stop.is_set() and not world.done:
+            ahead = wall0 + world.t + world.dt_s - time.monotonic()
+            if ahead > 0.0005:
+                ctx.stop.wait(ahead)
+            out = world.step()
+            mav.service(out.t, events=out.events)
+            if out.state is not None:
+                v, g = out.truth_vehicle, out.truth_target
+                qtm.update("drone", (v.x_m, v.y_m, v.z_m), v.q)
+                qtm.update("target", (g.x_m, g.y_m, g.z_m), g.q)
+            if out.uwb is not None and uwb.feed(out.uwb):
+                fed += 1
+            if world.n % 10 == 0:
+                p_clock.put(SimClock(stamp=out.t, speed=1.0, running=True))
+                ctx.health.update({"t_s": round(world.t, 3), "uwb_fed": fed})
+        if world.done:
+            for _ in range(5):
+                p_clock.put(SimClock(stamp=world.t, speed=1.0, running=False))
+                time.sleep(0.02)
+            ctx.log.info("scenario %s ended at t = %.2f s (device level, %d UWB reports printed)", sc.name, world.t, fed)
+    finally:
+        for closer in (mav.close, uwb.close, qtm.close, live_sub.undeclare):
+            try:
+                closer()
+            except Exception:
+                pass
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -53,6 +53,20 @@ class Traces:
     events: list[tuple[float, str, str]] = field(default_factory=list)
     setpoints: int = 0
 
+    def shifted(self, dt_s: float) -> "Traces":
+        """A copy with every time moved by ``-dt_s`` (e.g. wall-clock stamps onto the scenario's timeline)."""
+        import dataclasses
+
+        kw = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name.endswith("_t"):
+                v = v - dt_s
+            elif f.name == "events":
+                v = [(t - dt_s, k, x) for t, k, x in v]
+            kw[f.name] = v
+        return Traces(**kw)
+
     def mode_sequence(self) -> list[str]:
         """The follower's modes in order, consecutive repeats collapsed."""
         seq: list[str] = []
