@@ -157,3 +157,11 @@ def test_committed_parameters_match_the_datasets():
         ref = got[(cell["range_m"], cell["angle_deg"])]
         assert s["aoa_mean_deg"] == pytest.approx(ref["aoa_mean_deg"], abs=1e-6)
         assert s["aoa_std_deg"] == pytest.approx(ref["aoa_std_deg"], abs=1e-6)
+
+
+def test_measured_pdoaoff_shifts_like_the_firmware():
+    """The recordings were taken with PDOAOFF 7 (CH5): setting 0 leaves the device's 7 deg offset in."""
+    k = pdoa_full_scale_deg(5)
+    cal, _ = run({"model": "measured", "channel": 5}, 0.0, range_m=1.5, n=1500, seed=5)
+    raw, _ = run({"model": "measured", "channel": 5, "pdoaoff_deg": 0.0}, 0.0, range_m=1.5, n=1500, seed=5)
+    assert raw.mean() - cal.mean() == pytest.approx(math.degrees(math.asin(7.0 / k)), abs=0.3)
