@@ -760,7 +760,8 @@ class VehicleModel:
             asy = kp * ey + iy - kd * self._ay
         else:
             asx = asy = 0.0
-        amax = min(p.max_horizontal_accel_m_s2, G_M_S2 * math.tan(math.radians(float(px["MPC_TILTMAX_AIR"]))))
+        # limits on the achieved acceleration (accel_gain x the command): tilt and acceleration
+        amax = min(p.max_horizontal_accel_m_s2, G_M_S2 * math.tan(math.radians(float(px["MPC_TILTMAX_AIR"])))) / p.accel_gain
         an = math.hypot(asx, asy)
         if an > amax:
             asx, asy = asx * amax / an, asy * amax / an

@@ -142,7 +142,7 @@ class VehicleParams:
                 if any(float(x) < 0 for x in vals):
                     raise ValueError(f"vehicle.{f.name}: {v!r} must not be negative")
         for name in ("pitch_tau_s", "roll_tau_s", "z_tau_up_s", "z_tau_down_s", "yaw_rate_tau_s", "gps_walk_tau_s", "gps_rate_tau_s",
-                     "gust_tau_s", "battery_endurance_s"):
+                     "gust_tau_s", "battery_endurance_s", "accel_gain"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"vehicle.{name}: must be > 0")
         if not 0.0 <= self.battery_start_frac <= 1.0:
