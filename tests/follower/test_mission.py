@@ -89,6 +89,32 @@ def test_takeoff_needs_the_tolerance():
     assert rig.core.mode == "follow"
 
 
+def test_takeoff_timeout_lands():
+    rig = Rig(takeoff_timeout_s=2.0)
+    rig.run_until("takeoff")
+    start = rig.t
+    for dt in (0.5, 1.0, 1.95):  # the vehicle is stuck at 0.5 m (reported z overrides the scripted climb)
+        rig.t = start + dt
+        rig.state(z_m=-0.5)
+        rig.tick()
+        assert rig.core.mode == "takeoff"
+    rig.t = start + 2.05
+    rig.state(z_m=-0.5)
+    rig.tick()
+    assert rig.core.mode == "landing" and "take-off height not reached" in rig.core.reason
+    assert rig.actions()[-1] == "land"
+
+
+@pytest.mark.parametrize("landed,mode", [("in_air", "pilot"), ("on_ground", "done")])
+def test_disarmed_under_control(landed, mode):
+    rig = follow_rig()
+    rig.state(armed=False, landed_state=landed)
+    assert rig.core.mode == mode and "disarmed" in rig.core.reason
+    n = len(rig.setpoints())
+    rig.tick()
+    assert len(rig.setpoints()) == n  # the stream stopped
+
+
 def test_follow_steps_on_each_new_block_only():
     rig = follow_rig()
     n = len(rig.setpoints())
