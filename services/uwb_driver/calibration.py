@@ -111,7 +111,7 @@ class Calibration:
         aoa_knots_rad: Sequence[float],
         channel: int | None = None,
         aoa_valid_rad: float = DEFAULT_AOA_VALID_RAD,
-        smoothing: float = 1e-3,
+        smoothing: float = 0.1,
         max_aoa_error_rad: float = math.radians(45.0),
         fade_m: float | None = None,
     ) -> "Calibration":
@@ -120,9 +120,10 @@ class Calibration:
         Robust: samples are first grouped by their true (range, angle) cell (5 cm x 2 deg: a static
         placement, or a patch of a flight) and reduced to robust means (median +- 3.5 MAD) of measured
         range, measured angle and error; the piecewise-bilinear surface over (measured range, measured
-        angle) is then fitted to these centroids by weighted least squares with a weak first-difference
-        penalty, which fills empty cells by interpolation between neighbours and by the nearest value
-        beyond the data. Non-finite samples are ignored.
+        angle) is then fitted to these centroids by weighted least squares with a difference penalty
+        (``smoothing``: second differences along the angle damp zig-zags, weak first differences fill
+        empty cells from their neighbours: interpolation between data, the nearest row in range, a linear
+        continuation in angle). Non-finite samples are ignored.
         A sample with a NaN angle (no angle) still serves the range bias, at 0 rad. Cells whose AoA error
         exceeds ``max_aoa_error_rad`` (a sign flip near +-90 deg, which no smooth table can undo) are left
         out of the AoA table.
@@ -281,8 +282,34 @@ def _centroids(true_r, true_a, meas_r, meas_a, y, cell_m: float = 0.05, cell_rad
     return np.array(out_r), np.array(out_a), np.array(out_y), np.array(out_w)
 
 
+def _difference_penalty(nr: int, na: int, first_r: float, first_a: float, second_a: float) -> np.ndarray:
+    """Quadratic penalty on the table: first differences along range and angle, second along angle."""
+    npar = nr * na
+    rows: list[tuple[float, list[tuple[int, float]]]] = []
+    for i in range(nr):
+        for j in range(na):
+            p = i * na + j
+            if i + 1 < nr:
+                rows.append((first_r, [(p, -1.0), ((i + 1) * na + j, 1.0)]))
+            if j + 1 < na:
+                rows.append((first_a, [(p, -1.0), (p + 1, 1.0)]))
+            if j + 2 < na:
+                rows.append((second_a, [(p, 1.0), (p + 1, -2.0), (p + 2, 1.0)]))
+    pen = np.zeros((npar, npar))
+    for weight, terms in rows:
+        for pi, ci in terms:
+            for qi, cq in terms:
+                pen[pi, qi] += weight * ci * cq
+    return pen
+
+
 def _fit_surface(rk, ak, r: np.ndarray, a: np.ndarray, y: np.ndarray, w: np.ndarray, smoothing: float) -> np.ndarray:
-    """Weighted least-squares piecewise-bilinear surface through (r, a) -> y, first-difference penalty."""
+    """Weighted least-squares piecewise-bilinear surface through (r, a) -> y.
+
+    The penalty (each term weighs like ``smoothing`` times an average cell of data) damps the zig-zag an
+    exact interpolation produces when the cells' measured angles sit unevenly between knots (second
+    differences along the angle), and fills empty parts from their neighbours (first differences).
+    """
     nr, na = len(rk), len(ak)
     npar = nr * na
     if len(y) == 0:
@@ -296,17 +323,8 @@ def _fit_surface(rk, ak, r: np.ndarray, a: np.ndarray, y: np.ndarray, w: np.ndar
         np.add.at(aty, ci, w * wi * y)
         for cj, wj in cols:
             np.add.at(ata, (ci, cj), w * wi * wj)
-    # first differences between neighbouring knots (in index space), scaled to the data's weight
-    scale = smoothing * max(1.0, float(w.sum()) / npar)
-    pen = np.zeros((npar, npar))
-    for i in range(nr):
-        for j in range(na):
-            p = i * na + j
-            for q in ([(i + 1) * na + j] if i + 1 < nr else []) + ([i * na + j + 1] if j + 1 < na else []):
-                pen[p, p] += 1
-                pen[q, q] += 1
-                pen[p, q] -= 1
-                pen[q, p] -= 1
+    scale = smoothing * float(np.mean(w))
+    pen = _difference_penalty(nr, na, first_r=0.01, first_a=0.01, second_a=1.0)
     m = ata + scale * pen + 1e-12 * np.eye(npar)
     sol = np.linalg.lstsq(m, aty, rcond=None)[0]
     return sol.reshape(nr, na)
