@@ -120,8 +120,13 @@ async def _bridge(ctx: ServiceContext) -> None:
 
     while not ctx.stop.is_set():
         lost = asyncio.Event()
-        conn = await qtm_rt.connect(s.qtm_host, port=s.qtm_port, version=s.qtm_version, timeout=s.connect_timeout_s,
-                                    on_disconnect=lambda exc: lost.set())
+        try:  # qtm-rt bounds its commands, not the TCP connect: bound both (an unreachable host hangs for minutes)
+            conn = await asyncio.wait_for(
+                qtm_rt.connect(s.qtm_host, port=s.qtm_port, version=s.qtm_version, timeout=s.connect_timeout_s,
+                               on_disconnect=lambda exc: lost.set()),
+                s.connect_timeout_s + 1.0)
+        except (asyncio.TimeoutError, OSError):
+            conn = None
         if conn is None:
             warn.warn("connect", "cannot connect to QTM at %s:%d; retrying (every %.1f s at most)", s.qtm_host, s.qtm_port, s.reconnect_max_s)
             if not await _sleep_or_stop(ctx, backoff):

@@ -119,3 +119,29 @@ def test_bad_setting_exits_2_naming_it(procs):
     p = procs.start(uwbf_cmd("mocap-bridge", "--qtm-port", "70000"))
     _, err = p.communicate(timeout=30)
     assert p.returncode == 2 and "qtm_port" in err
+
+
+def test_silent_qtm_and_missing_body_do_not_hang_the_bridge(procs, router, bus):
+    """A QTM that accepts but never answers, then one without the drone body: no sample, retries, clean stop."""
+    import signal
+    import socket
+
+    vehicle = bus.queue("truth/vehicle")
+    with socket.socket() as mute:
+        mute.bind(("127.0.0.1", 0))
+        mute.listen(4)
+        p = start_bridge(procs, router, mute.getsockname()[1], "--connect-timeout-s", "0.5")
+        time.sleep(2.5)
+        assert p.poll() is None  # still alive, retrying
+    with FakeQtmServer(bodies=["box"], lab_frame="zup") as srv:
+        p2 = start_bridge(procs, router, srv.port, "--vehicle", "uav2")
+        wait_for(lambda: srv.connections >= 2, timeout_s=15, what="the bridge retrying a QTM without its body")
+        assert len(vehicle.drain()) == 0
+        for proc in (p, p2):
+            proc.send_signal(signal.SIGTERM)
+        errs = []
+        for proc in (p, p2):
+            _, err = proc.communicate(timeout=15)
+            assert proc.returncode == 0, err
+            errs.append(err)
+        assert "no 6D body 'drone'" in errs[1]  # says why it gets nothing
