@@ -34,13 +34,31 @@ def main(argv: list[str] | None = None) -> int:
     wall = statistics.median(runs)
     speedup = sc.duration_s / wall
 
-    # per-step costs, on the scenario's own models, drone hovering 1.5 m behind the target
+    # per-step costs, on the scenario's own models: the vehicle flying in offboard (take-off, then a velocity
+    # setpoint stream at 10 Hz, as the follower sends), the sensor on a moving geometry
+    from schemas import VehicleCommand, VehicleSetpoint
+
     w = World(sc, 1, follower_cfg=follower_config(sc))
     veh, sensor, tgt = w.vehicle, w.sensor, w.target
+    hover = VehicleSetpoint(stamp=0.0, z_m=-2.0, yaw_rad=0.0)
+    for k in range(800):
+        if k % 10 == 0:
+            w.apply_setpoint(hover)
+        if k == 150:
+            w.command(VehicleCommand(stamp=w.t, id=1, action="offboard"))
+            w.command(VehicleCommand(stamp=w.t, id=2, action="arm"))
+        w.step()
+    if not veh.armed:
+        print("warning: the benchmark vehicle did not arm; its step cost is the idle one", file=sys.stderr)
     n = args.steps
+    sps = [VehicleSetpoint(stamp=0.0, vx_m_s=float(np.cos(k * 0.05)), vy_m_s=float(np.sin(k * 0.05)), z_m=-2.0, yaw_rad=float(k * 0.05 % 3)) for k in range(n // 10 + 1)]
+    t = w.t
     t0 = time.perf_counter()
     for k in range(n):
-        veh.step(k * w.dt_s, w.dt_s)
+        if k % 10 == 0:
+            veh.apply_setpoint(t, sps[k // 10])
+        veh.step(t, w.dt_s)
+        t += w.dt_s
     veh_us = (time.perf_counter() - t0) / n * 1e6
     ant = np.array([0.0, 0.0, -2.0])
     q = (1.0, 0.0, 0.0, 0.0)
@@ -58,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         "sim_s": sc.duration_s,
         "evaluate_wall_s": round(wall, 4),
         "evaluate_speedup_x": round(speedup, 1),
-        "vehicle_step_us": round(veh_us, 2),
+        "vehicle_step_us": round(veh_us, 2),  # in the air, with a 10 Hz setpoint stream (apply_setpoint included)
         "vehicle_state_estimate_us": round(est_us, 2),
         "sensor_measure_us": round(sens_us, 2),
         "sensor_model": sensor.model,
@@ -68,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result))
     else:
         print(f"evaluate {sc.name}: {sc.duration_s:.0f} s of sim in {wall:.3f} s wall (median of {args.repeat}) = {speedup:.0f}x real time (goal >= 500x)")
-        print(f"vehicle model step ({w.dt_s * 1000:.0f} ms): {veh_us:.1f} us; state_estimate: {est_us:.1f} us")
+        print(f"vehicle model step ({w.dt_s * 1000:.0f} ms, flying, 10 Hz setpoints): {veh_us:.1f} us; state_estimate: {est_us:.1f} us")
         print(f"UWB sensor ({sensor.model}) measure: {sens_us:.1f} us per block")
     return 0
 

@@ -26,6 +26,7 @@ FIGURES = {
     "fig21_height.png": "flight height vs wanted",
     "fig22_target_estimate.png": "true and estimated target position",
     "fig23_localization_error.png": "target localization error, x and y",
+    "fig24_trajectory_high_noise.png": "target and drone trajectory with high noise (Fig. 24)",
 }
 
 
@@ -48,20 +49,22 @@ def draw_all(tr: Traces, spec: MetricSpec, out_dir: str | Path, title: str = "")
     written = []
     suffix = f" - {title}" if title else ""
 
-    # Fig. 18 / 24: trajectories
-    fig, ax = plt.subplots(figsize=(7, 5))
-    if len(tr.tt_pos):
-        ax.plot(tr.tt_pos[:, 1], tr.tt_pos[:, 0], color="goldenrod", label="target")
-    if len(tr.tv_pos):
-        ax.plot(tr.tv_pos[:, 1], tr.tv_pos[:, 0], color="tab:blue", label="drone")
-    ax.set_xlabel("y east (m)")
-    ax.set_ylabel("x north (m)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    ax.set_title("Target and drone trajectory" + suffix)
-    _save(fig, out / "fig18_trajectory.png")
-    written.append(out / "fig18_trajectory.png")
+    # Fig. 18 (and Fig. 24 for a high-noise run): trajectories
+    names = ["fig18_trajectory.png"] + (["fig24_trajectory_high_noise.png"] if "high-noise" in title else [])
+    for fname in names:
+        fig, ax = plt.subplots(figsize=(7, 5))
+        if len(tr.tt_pos):
+            ax.plot(tr.tt_pos[:, 1], tr.tt_pos[:, 0], color="goldenrod", label="target")
+        if len(tr.tv_pos):
+            ax.plot(tr.tv_pos[:, 1], tr.tv_pos[:, 0], color="tab:blue", label="drone")
+        ax.set_xlabel("y east (m)")
+        ax.set_ylabel("x north (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        ax.set_title(("Trajectories with high noise" if fname.startswith("fig24") else "Target and drone trajectory") + suffix)
+        _save(fig, out / fname)
+        written.append(out / fname)
 
     # Fig. 19: AoA
     fig, ax = plt.subplots(figsize=(8, 3.5))
