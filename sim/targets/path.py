@@ -6,6 +6,7 @@ the right. A path is parametrised by arc length s (m); ``SpeedProfile`` maps tim
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -27,6 +28,7 @@ class Path:
 
     def __init__(self, x0_m: float, y0_m: float, heading0_rad: float) -> None:
         self._segs: list[_Seg] = []
+        self._starts: list[float] = []  # each segment's s0, for bisect
         self._x, self._y, self._h = float(x0_m), float(y0_m), float(heading0_rad)
         self.start = (float(x0_m), float(y0_m))
         self.length_m = 0.0
@@ -53,6 +55,7 @@ class Path:
             return
         seg = _Seg(self.length_m, float(length), self._x, self._y, self._h, k)
         self._segs.append(seg)
+        self._starts.append(seg.s0)
         (self._x, self._y), self._h = self._at(seg, length)
         self.length_m += length
 
@@ -67,17 +70,19 @@ class Path:
     def end_heading_rad(self) -> float:
         return self._h
 
+    def at_xyh(self, s_m: float) -> tuple[float, float, float]:
+        """(x m, y m, heading rad) at arc length ``s_m`` (clamped to the path)."""
+        if not self._segs:
+            return self.start[0], self.start[1], self._h
+        s = min(max(s_m, 0.0), self.length_m)
+        k = bisect.bisect_right(self._starts, s) - 1
+        seg = self._segs[min(max(k, 0), len(self._segs) - 1)]
+        (x, y), h = self._at(seg, min(s - seg.s0, seg.length))
+        return x, y, h
+
     def at(self, s_m: float) -> tuple[np.ndarray, float]:
         """(position (x, y) m, heading rad) at arc length ``s_m`` (clamped to the path)."""
-        if not self._segs:
-            return np.array(self.start), self._h
-        s = min(max(s_m, 0.0), self.length_m)
-        seg = self._segs[-1]
-        for cand in self._segs:  # few segments: a linear scan is fine
-            if s < cand.s0 + cand.length:
-                seg = cand
-                break
-        (x, y), h = self._at(seg, s - seg.s0)
+        x, y, h = self.at_xyh(s_m)
         return np.array([x, y]), h
 
 
@@ -134,9 +139,17 @@ class PathTarget:
 
     def planar(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         s, v = self.profile.s_and_speed(t)
-        xy, h = self.path.at(s)
-        return xy, np.array([v * math.cos(h), v * math.sin(h)])
+        x, y, h = self.path.at_xyh(s)
+        return np.array([x, y]), np.array([v * math.cos(h), v * math.sin(h)])
 
     def heading(self, t: float, vxy: np.ndarray) -> float:
         s, _ = self.profile.s_and_speed(t)
-        return self.path.at(s)[1]  # the path's tangent, also while still (at the start and the end)
+        return self.path.at_xyh(s)[2]  # the path's tangent, also while still (at the start and the end)
+
+    def pose(self, t: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """As TargetBase.pose, computed in one pass (the evaluation's hot path)."""
+        s, v = self.profile.s_and_speed(float(t))
+        x, y, h = self.path.at_xyh(s)
+        c, sn = math.cos(h), math.sin(h)
+        yaw = math.atan2(sn, c)  # wrapped into (-pi, pi]
+        return np.array([x, y, -self.tag_height_m]), np.array([v * c, v * sn, 0.0]), yaw
