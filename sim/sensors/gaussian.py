@@ -1,7 +1,10 @@
 """`gaussian`: white noise of set sigmas on range and angle (the paper's simulation, Sec. VII.A).
 
-cfg: range_sigma_m (0.02), aoa_sigma_deg (2.0), range_bias_m (0.0), aoa_bias_deg (0.0), plus the common
-keys of sim.sensors.base. No memory: successive angle errors are independent.
+cfg: range_sigma_m (0.02), aoa_sigma_deg (2.0), range_bias_m (0.0), aoa_bias_deg (0.0), range_noise_on
+("slant": the radio's error, default; "planar": the paper's simulated sensor, which put its noise on the
+planar range: the slant range is rebuilt from the noisy planar range and the true height difference, so
+that a follower projecting it with eq. 3 sees exactly range_sigma_m), plus the common keys of
+sim.sensors.base. No memory: successive angle errors are independent.
 """
 
 from __future__ import annotations
@@ -20,9 +23,15 @@ class GaussianSensor(UwbSensorBase):
         self.aoa_sigma_rad = r.float("aoa_sigma_deg", 2.0, min_value=0.0) * DEG
         self.range_bias_m = r.float("range_bias_m", 0.0)
         self.aoa_bias_rad = r.float("aoa_bias_deg", 0.0) * DEG
+        self.range_noise_on = r.str("range_noise_on", "slant", choices=("slant", "planar"))
 
     def _range_m(self, g: Geometry) -> float:
-        return g.range_m + self.range_bias_m + self.range_sigma_m * self.rng.standard_normal()
+        noise = self.range_bias_m + self.range_sigma_m * self.rng.standard_normal()
+        if self.range_noise_on == "planar":
+            planar = g.range_m * math.cos(g.el_rad)
+            dh = g.range_m * math.sin(g.el_rad)
+            return math.hypot(max(0.0, planar + noise), dh)
+        return g.range_m + noise
 
     def _angle(self, g: Geometry, extra_bias_rad: float, extra_sigma_rad: float) -> tuple[float | None, float | None]:
         if g.behind:

@@ -170,3 +170,16 @@ def test_models_ignore_the_other_models_keys_but_refuse_typos():
     assert build_uwb_sensor({**table, "model": "measured"}).ignored_keys == ["aoa_sigma_deg", "range_sigma_m"]
     with pytest.raises(ValueError, match="chanel"):
         build_uwb_sensor({"model": "firmware", "chanel": 5})
+
+
+def test_range_noise_on_the_planar_range_like_the_paper():
+    s = build_uwb_sensor({"model": "gaussian", "range_sigma_m": 0.02, "range_noise_on": "planar", "range_quantum_m": 0.0},
+                         np.random.default_rng(9))
+    # 1.5 m ahead, 2 m below: slant 2.5 m; the projection (eq. 3) gives back the planar range with 2 cm noise
+    rho = np.array([s.measure(0.0, i, [0, 0, -2.0], LEVEL, [1.5, 0.0, 0.0]).range_m for i in range(3000)])
+    planar = np.sqrt(rho**2 - 2.0**2)
+    assert rho.mean() == pytest.approx(2.5, abs=0.005)
+    assert planar.std() == pytest.approx(0.02, rel=0.08)
+    slant = build_uwb_sensor({"model": "gaussian", "range_sigma_m": 0.02, "range_quantum_m": 0.0}, np.random.default_rng(9))
+    rho2 = np.array([slant.measure(0.0, i, [0, 0, -2.0], LEVEL, [1.5, 0.0, 0.0]).range_m for i in range(3000)])
+    assert np.sqrt(rho2**2 - 4.0).std() == pytest.approx(0.02 * 2.5 / 1.5, rel=0.08)  # slant noise, amplified
