@@ -46,7 +46,7 @@ class Settings(CommonSettings, kw_only=True):
     reply_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=30, description="time to wait for each command's reply, s")] = 1.0
     max_line_bytes: Annotated[int, msgspec.Meta(ge=64, le=1_000_000, description="longest line kept, bytes (longer: dropped, counted)")] = 4096
     reconnect_min_s: Annotated[float, msgspec.Meta(gt=0, le=60, description="first reconnect back-off, s")] = 0.2
-    reconnect_max_s: Annotated[float, msgspec.Meta(gt=0, le=600, description="longest reconnect back-off, s")] = 5.0
+    reconnect_max_s: Annotated[float, msgspec.Meta(gt=0, le=600, description="longest reconnect back-off, s")] = 1.0
     silence_s: Annotated[float, msgspec.Meta(ge=0, le=600, description="no report for this long after set-up: set up again (0: never)")] = 5.0
 
     def __post_init__(self) -> None:
