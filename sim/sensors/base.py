@@ -35,7 +35,7 @@ WORLD_KEYS = ("tag_height_m", "rate_hz", "block_period_s", "antenna_height_m", "
 # every model's own keys (gaussian, firmware, measured): a model ignores the others' keys
 OTHER_MODEL_KEYS = (
     "range_sigma_m", "aoa_sigma_deg", "range_bias_m", "aoa_bias_deg", "channel", "pavrg", "pdoaoff_deg",
-    "pdoa_offset_deg", "pdoa_sigma_deg", "wrap_shift_deg", "distance_offset", "params_file",
+    "pdoa_offset_deg", "pdoa_sigma_deg", "wrap_shift_deg", "distance_offset", "params_file", "range_noise_on",
 )
 
 
