@@ -213,9 +213,11 @@ class Sdk11Assembler:
         if not last.endswith("}"):
             return False
         # header alone "{...}" with n_measurements=0, or a measurement line ending with "]}"
+        if last.endswith("]}"):
+            return True  # also a whole notification on one line
         if len(self._lines) == 1:
             return "n_measurements=0" in last.replace(" ", "")
-        return last.endswith("]}") or last == "}"
+        return last == "}"
 
     @staticmethod
     def continues(text: str) -> bool:

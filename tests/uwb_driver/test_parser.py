@@ -230,3 +230,14 @@ def test_real_world_1_1_quirks_prompt_echo_and_stray_cr():
     replies = only(items, Reply)
     assert [r.kind for r in replies] == ["ok", "error"]
     assert p.stats.bad_reasons == {"unrecognised": 1}  # only the typo "reps" is unknown
+
+
+def test_sdk11_whole_notification_on_one_line_and_empty_notification():
+    p = ReportParser()
+    one = b'SESSION_INFO_NTF: {session_handle=1, sequence_number=39, block_index=39, n_measurements=1 [mac_address=0x0001, status="SUCCESS", distance[cm]=71]}\r\n'
+    empty = b"SESSION_INFO_NTF: {session_handle=1, sequence_number=40, block_index=40, n_measurements=0}\r\n"
+    nxt = one.replace(b"block_index=39", b"block_index=41")
+    out = only(p.feed(one + empty + nxt, 1.0))
+    assert [m.block for m in out] == [39, 41] and out[0].range_m == 0.71
+    assert out[1].lost_blocks == 1  # block 40 carried no measurement of this tag
+    assert p.stats.bad_lines == 0
