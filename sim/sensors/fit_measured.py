@@ -1,7 +1,8 @@
 """Fits the `measured` UWB model to shared/datasets/uwb-characterization, through the firmware path.
 
 Run: ``python -m sim.sensors.fit_measured [--data DIR] [--out DIR]``: writes sim/sensors/measured_ch5.json
-and measured_ch9.json (committed, so the model loads without the datasets).
+and measured_ch9.json (committed, so the model loads without the datasets); ``--check`` prints the
+committed model against every recording instead.
 
 For every static recording (channel, range r, angle a: about 1000 consecutive 10 Hz outputs):
 - a *reliable* cell (output spread < 3.5 deg and lag-1 autocorrelation > 0.75, i.e. the moving average
@@ -38,7 +39,7 @@ PDOAOFF_CAL_DEG = {5: 7.0, 9: 10.0}  # the offsets the recordings were taken wit
 RANGES_CM = {5: (150, 250), 9: (100, 200, 300)}
 RELIABLE_STD_DEG = 3.5
 RELIABLE_AC1 = 0.75
-N_QUANTILES = 41
+N_QUANTILES = 201
 RANGE_QUANTUM_M = 0.01
 
 
@@ -235,11 +236,44 @@ def fit_channel(data_dir: Path, channel: int) -> dict:
     }
 
 
+def check(channel: int, n: int = 1000, seed: int = 1) -> list[dict]:
+    """Model vs recording for every recorded cell of ``channel`` (tag in the antenna plane, still)."""
+    from sim.sensors import build_uwb_sensor
+
+    params = json.loads((Path(__file__).resolve().parent / f"measured_ch{channel}.json").read_text())
+    rows = []
+    for k, c in enumerate(params["data"]):
+        sensor = build_uwb_sensor({"model": "measured", "channel": channel}, np.random.default_rng(seed + k))
+        a = math.radians(c["angle_deg"])
+        tgt = [c["range_m"] * math.cos(a), c["range_m"] * math.sin(a), 0.0]
+        ms = [sensor.measure(0.1 * i, i, [0, 0, 0], (1.0, 0.0, 0.0, 0.0), tgt) for i in range(n + 10)][10:]
+        aoa = np.degrees([m.aoa_rad for m in ms])
+        rng_cm = np.array([m.range_m for m in ms]) * 100
+        rows.append({"cell": c, "model": summarize(aoa, rng_cm)})
+    return rows
+
+
+def print_check(channel: int) -> None:
+    print(f"CH{channel}: recording -> model (AoA mean, std deg; lag 1/5/10 autocorrelation; range mean, std cm)")
+    for row in check(channel):
+        c, m = row["cell"], row["model"]
+        tag = "  " if c["reliable"] else "C "
+        print(f"{tag}{c['range_m']:.1f} m {c['angle_deg']:+4d} deg  mean {c['aoa_mean_deg']:7.2f} -> {m['aoa_mean_deg']:7.2f}"
+              f"  std {c['aoa_std_deg']:5.2f} -> {m['aoa_std_deg']:5.2f}"
+              f"  ac {c['aoa_ac1']:.2f}/{c['aoa_ac5']:.2f}/{c['aoa_ac10']:.2f} -> {m['aoa_ac1']:.2f}/{m['aoa_ac5']:.2f}/{m['aoa_ac10']:.2f}"
+              f"  range {100 * c['range_mean_m']:6.1f} -> {100 * m['range_mean_m']:6.1f}, {100 * c['range_std_m']:.1f} -> {100 * m['range_std_m']:.1f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.sensors.fit_measured", description="fit the measured UWB model")
     ap.add_argument("--data", default=None, help="uwb-characterization folder (default: the shared datasets)")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent), help="where to write measured_ch{5,9}.json")
+    ap.add_argument("--check", action="store_true", help="do not fit: print the committed model against the recordings (C: chaotic cell)")
     ns = ap.parse_args(argv)
+    if ns.check:
+        for ch in (5, 9):
+            print_check(ch)
+        return 0
     data_dir = Path(ns.data) if ns.data else default_data_dir()
     if not data_dir.is_dir():
         print(f"fit_measured: --data: no folder {data_dir}", file=sys.stderr)

@@ -165,3 +165,14 @@ def test_measured_pdoaoff_shifts_like_the_firmware():
     cal, _ = run({"model": "measured", "channel": 5}, 0.0, range_m=1.5, n=1500, seed=5)
     raw, _ = run({"model": "measured", "channel": 5, "pdoaoff_deg": 0.0}, 0.0, range_m=1.5, n=1500, seed=5)
     assert raw.mean() - cal.mean() == pytest.approx(math.degrees(math.asin(7.0 / k)), abs=0.3)
+
+
+def test_measured_chaotic_cells_keep_their_spread():
+    """Outside the working cone (CH9 beyond +-60 deg) the model draws the recording's own distribution."""
+    params = json.loads(params_path(9).read_text())
+    chaotic = [c for c in params["data"] if not c["reliable"] and c["range_m"] == 3.0]
+    assert len(chaotic) >= 5
+    for k, c in enumerate(chaotic):
+        aoa, _ = run({"model": "measured", "channel": 9}, c["angle_deg"], range_m=c["range_m"], n=1000, seed=300 + k, skip=10)
+        assert c["aoa_std_deg"] / 2.5 < aoa.std() < c["aoa_std_deg"] * 2.5, c
+        assert aoa.std() > 3.0  # never the clean working-cone spread
