@@ -9,7 +9,9 @@ VehicleEvent of kind ``command_result`` carrying the command's id. Time is the w
 scenario's start); nothing here reads a clock or does I/O.
 
 Frames: world NED (origin at the drone's take-off point), body FRD. The UWB antenna sits
-``antenna_height_m`` above the flight controller along body -z (it tilts with the body).
+``antenna_height_m`` above the flight controller along body -z (it tilts with the body), and the sensor sees
+the body's full attitude, except with ``aoa_geometry = "planar"`` (the paper's simulated sensor,
+AoA = atan2(dy, dx) - yaw), where it is given the heading only.
 """
 
 from __future__ import annotations
@@ -106,6 +108,9 @@ class World:
             tag_height_m = float(target_cfg.get("tag_height_m", sensor_cfg.get("tag_height_m", fcfg.tag_height_m)))
         target_cfg.setdefault("tag_height_m", tag_height_m)
         self.antenna_height_m = float(antenna_height_m)
+        # the paper's simulated sensor read AoA = atan2(dy, dx) - yaw: with aoa_geometry "planar" the sensor
+        # is given the heading only (no roll / pitch), so the body's tilt in turns does not bias the angle
+        self._yaw_only_attitude = sensor_cfg.get("aoa_geometry") == "planar"
         self._antenna_body = np.array([0.0, 0.0, -self.antenna_height_m])
         ss = np.random.SeedSequence(self.seed)
         rv, rt, rs = (np.random.default_rng(s) for s in ss.spawn(3))
@@ -182,4 +187,5 @@ class World:
 
     def measure(self, t: float) -> UwbMeasurement | None:
         pos, _vel, yaw = self.target.pose(t)
-        return self.sensor.measure(t, self.block, self.antenna_position(), self.vehicle.q, pos, yaw)
+        q = yaw_quat(float(self.vehicle.yaw_rad)) if self._yaw_only_attitude else self.vehicle.q
+        return self.sensor.measure(t, self.block, self.antenna_position(), q, pos, yaw)
