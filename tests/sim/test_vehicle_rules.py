@@ -407,14 +407,15 @@ def test_mocap_estimate_is_millimetres():
 
 
 def test_gps_estimate_is_a_slow_random_walk():
-    """SIH: estimate - truth std about 11-21 cm in x, y, z and 4.4 deg in yaw over a hover, while the
-    sample-to-sample jitter is 2-3 mm: a random walk over seconds, not white noise."""
+    """SIH: estimate - truth std about 11-21 cm in x, y, z and 4.4 deg in yaw over a (12 s) hover, while the
+    sample-to-sample jitter is only 2-3 mm: a random walk over seconds, not white noise."""
     e, _ = _hover_errors("gps", 120.0)
-    std = e.std(axis=0)
-    assert np.all(std[:3] > 0.04) and np.all(std[:3] < 0.35), std
-    assert math.radians(1.0) < std[3] < math.radians(10.0), math.degrees(std[3])
+    w = 600  # 12 s at 50 Hz
+    std = np.mean([e[k:k + w].std(axis=0) for k in range(0, len(e) - w + 1, w)], axis=0)
+    assert np.all(std[:3] > 0.05) and np.all(std[:3] < 0.3), std
+    assert math.radians(1.5) < std[3] < math.radians(9.0), math.degrees(std[3])
     jitter = np.abs(np.diff(e[:, :3], axis=0)).mean(axis=0)
-    assert np.all(jitter < 0.005) and np.all(jitter > 0.0005), jitter
+    assert np.all(jitter < 0.004) and np.all(jitter > 0.001), jitter
     # correlated over seconds: errors 1 s apart are nearly the same
     lag = 50
     for k in range(3):
