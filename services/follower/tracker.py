@@ -65,6 +65,8 @@ class TrackerParams:
     reinit_after: int = 10  # consecutive rejected samples before a restart
     maneuver_pos_sigma_m: float = 0.3  # after 2 rejected samples in a row: position covariance bumped by this^2
     maneuver_vel_sigma_m_s: float = 1.0  # ... and velocity by this^2, then the sample is tried again
+    cone_recover_after: int = 5  # after this many range-only samples in a row an out-of-cone angle is used again,
+    cone_sigma_rad: float = math.radians(25.0)  # with this sigma (its sign still tells the side: heading recovery)
     adapt_rate: float = 0.03  # noise adaptation: EWMA rate of the normalized innovation (0: off)
     adapt_max: float = 30.0  # the measured noise variances may grow to this times the configured ones (never below)
     init_pos_sigma_m: float = 0.5
@@ -195,6 +197,7 @@ class TargetTracker:
         self._rejected_run = 0
         self._sigma_w = self.params.aoa_sigma_rad * math.sqrt(n)
         self._aoa_miss = 0  # consecutive samples whose angle failed the gate
+        self._range_only_run = 0  # consecutive samples updated on the range alone
         self.range_scale = 1.0  # adapted variance factors (>= 1)
         self.aoa_scale = 1.0
 
@@ -422,8 +425,12 @@ class TargetTracker:
             return UpdateResult("bad")
         if self.calibration is not None and range_m is not None:
             range_m, aoa_rad = self.calibration.correct(range_m, aoa_rad)
+        cone_extra = 0.0
         if aoa_rad is not None and abs(aoa_rad) > pr.aoa_cone_rad:
-            aoa_rad = None
+            if self._range_only_run >= pr.cone_recover_after:
+                cone_extra = pr.cone_sigma_rad**2  # recovery: a weak angle, so the heading can come back
+            else:
+                aoa_rad = None
         frame = self.make_frame(drone_pos_ned, yaw_rad, roll_rad, pitch_rad)
         if range_m is None:
             self.predict(t)
@@ -449,7 +456,7 @@ class TargetTracker:
             z = np.array([range_m, aoa_rad])
             hx = np.array([r_hat, a_hat])
             H = np.vstack([h_r, h_a])
-            R = np.diag([rr, max(pr.aoa_white_sigma_rad**2, 1e-10) * self.aoa_scale if self._n > 1 else 0.0])
+            R = np.diag([rr, (max(pr.aoa_white_sigma_rad**2, 1e-10) * self.aoa_scale if self._n > 1 else 0.0) + cone_extra])
             nis = self._apply(z, hx, H, R, pr.gate_chi2_joint)
             if (nis is None or nis < 0) and self._aoa_miss >= 1:
                 # a second surprise in a row: more likely a manoeuvre than an outlier; widen and retry
@@ -483,6 +490,7 @@ class TargetTracker:
                 return UpdateResult("init", aoa_used=True)
             return result
         self._rejected_run = 0
+        self._range_only_run = self._range_only_run + 1 if result.kind == "range" else 0
         self.stats.updates += 1
         self.stats.last_nis = result.nis
         if result.nis is not None:

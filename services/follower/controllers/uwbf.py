@@ -62,6 +62,7 @@ TRACKER_DEFAULTS = TrackerParams(
     average_n=10,
     aoa_cone_rad=math.radians(60.0),
     aoa_geometry="array",
+    max_speed_m_s=3.0,  # a walking person or a ground robot: faster estimates are a diverging filter
 )
 # Stop-gap until FollowerConfig carries tracker_* fields: the paper's simulation presets pair with the
 # paper's simulated sensor (planar azimuth, white noise, no averaging). Explicit tracker_* fields win.
