@@ -141,7 +141,9 @@ class VehicleModel:
         self._bias_rate = [0.0, 0.0, 0.0, 0.0]  # m/s, rad/s
         self._bias_t: float | None = None
         self._gps = p.estimate == "gps"
-        self._gust = np.zeros(2)
+        self._nbuf: list[float] = []
+        self._nbuf_i = 0
+        self._gust = [0.0, 0.0]
         self._gust_on = p.gust_sigma_m_s > 0.0
         self._slow_t = 0.0  # time accumulated for the slow (20 Hz) updates
         # dt-dependent constants
@@ -258,7 +260,7 @@ class VehicleModel:
         """What PX4 would publish at ``t``: the estimate of the chosen grade and the commander's status."""
         p = self.vehicle_params
         roll, pitch = self.roll_pitch_rad
-        n = self._rng.standard_normal(7)
+        n = self._normals(7)
         if self._gps:
             self._advance_bias(t)
             b, br = self._bias, self._bias_rate
@@ -620,7 +622,9 @@ class VehicleModel:
         if self._gust_on:
             p = self.vehicle_params
             phi = math.exp(-h / p.gust_tau_s)
-            self._gust = self._gust * phi + p.gust_sigma_m_s * math.sqrt(1.0 - phi * phi) * self._rng.standard_normal(2)
+            n = self._normals(2)
+            q = p.gust_sigma_m_s * math.sqrt(1.0 - phi * phi)
+            self._gust = [self._gust[0] * phi + q * n[0], self._gust[1] * phi + q * n[1]]
 
     def _advance_bias(self, t: float) -> None:
         """The gps-grade estimate error: a leaky integral of a Gauss-Markov rate (x, y, z, yaw), advanced to t."""
@@ -631,19 +635,30 @@ class VehicleModel:
         if h_total <= 0.0:
             return
         p = self.vehicle_params
-        sig = np.array((*p.gps_position_sigma_m, p.gps_yaw_sigma_rad))
         tw, tr = p.gps_walk_tau_s, p.gps_rate_tau_s
         # stationary std of the leaky integral b' = r - b/tw of r (GM, tau tr, std sr): sr * tw * sqrt(tr/(tw+tr))
-        sr = sig / (tw * math.sqrt(tr / (tw + tr)))
-        b, r = np.array(self._bias), np.array(self._bias_rate)
+        k = 1.0 / (tw * math.sqrt(tr / (tw + tr)))
+        sr = [s_ * k for s_ in (*p.gps_position_sigma_m, p.gps_yaw_sigma_rad)]
+        b, r = self._bias, self._bias_rate
         while h_total > 1e-12:
             h = min(h_total, 0.05)
             phi = math.exp(-h / tr)
-            r = r * phi + sr * math.sqrt(1.0 - phi * phi) * self._rng.standard_normal(4)
-            b = b + (r - b / tw) * h
+            q = math.sqrt(1.0 - phi * phi)
+            n = self._normals(4)
+            for i in range(4):
+                r[i] = r[i] * phi + sr[i] * q * n[i]
+                b[i] += (r[i] - b[i] / tw) * h
             h_total -= h
-        self._bias, self._bias_rate = [float(v) for v in b], [float(v) for v in r]
         self._bias_t = t
+
+    def _normals(self, n: int) -> list[float]:
+        """n standard normals from a pre-drawn block (cheaper than one rng call per use)."""
+        buf, i = self._nbuf, self._nbuf_i
+        if i + n > len(buf):
+            buf = self._nbuf = self._rng.standard_normal(1024).tolist()
+            i = 0
+        self._nbuf_i = i + n
+        return buf[i:i + n]
 
     def _step_fall(self, dt: float) -> None:
         c = self.vehicle_params.drag_per_s
@@ -672,7 +687,7 @@ class VehicleModel:
     def _wind(self) -> tuple[float, float]:
         w = self.vehicle_params.wind_ned_m_s
         if self._gust_on:
-            return w[0] + float(self._gust[0]), w[1] + float(self._gust[1])
+            return w[0] + self._gust[0], w[1] + self._gust[1]
         return w[0], w[1]
 
     def _vz_setpoint(self, tn: float) -> float:
