@@ -8,6 +8,8 @@ values out of range make the whole line invalid (ParseError with a counter name)
 
 from __future__ import annotations
 
+import re
+
 import msgspec
 
 from services.uwb_driver.reports import (
@@ -25,7 +27,10 @@ from services.uwb_driver.reports import (
 )
 
 _TOP_KEYS = {"Block", "results", "RSSI_dBm", "NLOS_%"}
-_RESULT_KEYS = {"Addr", "Status", "D_cm", "LPDoA_deg", "LAoA_deg", "LFoM", "RAoA_deg", "CFO_100ppm", "RSSI_dBm", "NLOS_%"}
+# CFO_ppm (a float) replaces CFO_100ppm in some SDK builds
+_RESULT_KEYS = {"Addr", "Status", "D_cm", "LPDoA_deg", "LAoA_deg", "LFoM", "RAoA_deg", "CFO_100ppm", "CFO_ppm", "RSSI_dBm", "NLOS_%"}
+# a status other than Ok: "Err" on the paper's kit, "Rx timeout" and the like on other builds
+_ERROR_STATUS = re.compile(r"^[A-Za-z][A-Za-z _-]{0,23}$")
 _STOP_REASONS = {"Stop request", "Inband Stop", "Max attempts", "Unknown"}
 MAX_RESULTS = 64
 
@@ -54,13 +59,13 @@ def _result(obj: object, rssi_top: float | None) -> TagResult:
         raise ParseError("unknown_key", ",".join(sorted(str(k) for k in unknown))[:60])
     tag = norm_addr(obj.get("Addr"))
     status = obj.get("Status")
-    if not isinstance(status, str) or status.lower() not in ("ok", "err"):
+    if not isinstance(status, str) or not _ERROR_STATUS.match(status):
         raise ParseError("bad_status", repr(status)[:40])
     rssi = _rssi(obj["RSSI_dBm"]) if "RSSI_dBm" in obj else rssi_top
     if "NLOS_%" in obj:
         number(obj["NLOS_%"], "NLOS_%", 0.0, 100.0)
-    if status.lower() == "err":
-        return TagResult(tag, "err", rssi_dbm=rssi)
+    if status.lower() != "ok":
+        return TagResult(tag, status.strip().lower().replace(" ", "_").replace("-", "_"), rssi_dbm=rssi)
     if "D_cm" not in obj:
         raise ParseError("missing_range", tag)
     range_cm = number(obj["D_cm"], "D_cm", 0.0, MAX_RANGE_CM)
@@ -71,6 +76,8 @@ def _result(obj: object, rssi_top: float | None) -> TagResult:
         number(obj["RAoA_deg"], "RAoA_deg", -180.0, 180.0)
     if "CFO_100ppm" in obj:
         number(obj["CFO_100ppm"], "CFO_100ppm", -100_000.0, 100_000.0)
+    if "CFO_ppm" in obj:
+        number(obj["CFO_ppm"], "CFO_ppm", -1_000.0, 1_000.0)
     if fom == 0:
         aoa = None  # the firmware says the angle is not valid
     return TagResult(tag, "ok", range_cm=range_cm, aoa_deg=aoa, pdoa_deg=pdoa, fom=fom, rssi_dbm=rssi)

@@ -127,7 +127,8 @@ def test_replies_and_session_events_are_recognised():
         (b'{"Block":1, "results":[{"Addr":"0x0001","Status":"Ok","D_cm":152,"Bogus":1}]}', "unknown_key"),
         (b'{"Block":1, "Extra":2, "results":[]}', "unknown_key"),
         (b'{"Block":-1, "results":[]}', "out_of_range"),
-        (b'{"Block":1, "results":[{"Addr":"0x0001","Status":"Maybe"}]}', "bad_status"),
+        (b'{"Block":1, "results":[{"Addr":"0x0001","Status":"Ok!"}]}', "bad_status"),
+        (b'{"Block":1, "results":[{"Addr":"0x0001","Status":7}]}', "bad_status"),
         (b'{"Block":1, "results":[{"Addr":"tag1","Status":"Ok","D_cm":5}]}', "bad_addr"),
         (b"\xff\xfe\x00garbage", "garbage"),
         (b"hello there", "unrecognised"),
@@ -241,3 +242,16 @@ def test_sdk11_whole_notification_on_one_line_and_empty_notification():
     assert [m.block for m in out] == [39, 41] and out[0].range_m == 0.71
     assert out[1].lost_blocks == 1  # block 40 carried no measurement of this tag
     assert p.stats.bad_lines == 0
+
+
+def test_sdk10_build_variants_cfo_ppm_and_other_error_statuses():
+    p = ReportParser()
+    a, b = only(
+        p.feed(
+            b'{"Block":0, "results":[{"Addr":"0x0001","Status":"Ok","D_cm":9,"LPDoA_deg":113.38,"LAoA_deg":46.35,"LFoM":0,"RAoA_deg":-59.33,"CFO_ppm":-0.58}]}\r\n'
+            b'{"Block":1, "results":[{"Addr":"0x0001","Status":"Rx timeout"}]}\r\n',
+            1.0,
+        )
+    )
+    assert a.range_m == 0.09 and a.aoa_rad is None  # LFoM 0: a single-antenna board's angle is not valid
+    assert b.status == "rx_timeout" and b.range_m is None
