@@ -114,6 +114,7 @@ class VehicleModel:
         self._nav = M.AUTO_LOITER  # the mode actually running (differs under a failsafe)
         self._failsafe: str | None = None  # the failsafe mode while one is active
         self._t_arm = 0.0
+        self._took_off = False  # since arming
         self._takeoff_req_t: float | None = None
         self._in_air = False  # the land detector's view ("Takeoff detected" .. "Landing detected")
         self._takeoff_climb = False
@@ -135,6 +136,7 @@ class VehicleModel:
         self._last_sp_t: float | None = None
         self._ever_sp = False
         self.rejected_setpoints = 0
+        self.rejected_steps = 0
         self._last_refused_event_t = -1e9
         # estimate: a bias the controller flies on (gps grade) + white noise on output
         self._bias = [0.0, 0.0, 0.0, 0.0]  # x, y, z (m), yaw (rad)
@@ -379,6 +381,7 @@ class VehicleModel:
             return CommandOutcome("temporarily_rejected", ARM_DENIED, [ACK_TEMPORARILY_REJECTED])
         self.armed = True
         self._t_arm = t
+        self._took_off = False
         self._takeoff_req_t = None
         self._t_landed = None
         self._reset_loops()
@@ -408,6 +411,8 @@ class VehicleModel:
         self._user_mode = M.AUTO_LAND
         self._failsafe = None
         self._enter_land()
+        if self.armed and self._phase == _GROUND and not self._in_air:
+            self._t_landed = t  # already on the ground: the landed auto-disarm applies
         self._set_nav(t, M.AUTO_LAND)
         return CommandOutcome("accepted", "", [ACK_ACCEPTED])
 
@@ -518,7 +523,7 @@ class VehicleModel:
     def step(self, t: float, dt: float) -> None:
         """Advances the vehicle from ``t`` to ``t + dt`` (s)."""
         if not (dt > 0.0) or not math.isfinite(dt) or not math.isfinite(t):
-            self.rejected_setpoints += 0  # nothing to do; a bad step is ignored
+            self.rejected_steps += 1  # a bad step is counted and ignored
             return
         if dt != self._dt:
             self._set_dt(dt)
@@ -573,9 +578,11 @@ class VehicleModel:
             if tn - self._t_arm >= spool and self._climb_requested():
                 if self._takeoff_req_t is None:
                     self._takeoff_req_t = tn
+                    self._t_landed = None  # taking off again: no landed auto-disarm
                 tr = self._takeoff_req_t
                 if not self._in_air and tn >= tr + (p.takeoff_detect_after_arm_s - spool):
                     self._in_air = True
+                    self._took_off = True
                     self._status(tn, "Takeoff detected", 6)
                 if tn >= tr + (p.liftoff_after_arm_s - spool):
                     self._phase = _AIR
@@ -590,7 +597,7 @@ class VehicleModel:
                 self._in_air = False
                 self._takeoff_req_t = None
             prflt = float(px.get("COM_DISARM_PRFLT", 10.0))
-            if not self._in_air and self._t_landed is None and prflt > 0 and tn - self._t_arm >= prflt:
+            if not self._took_off and not self._in_air and prflt > 0 and tn - self._t_arm >= prflt:
                 self._disarm(tn, "Disarmed by auto preflight disarming")
                 return
             if self._t_landed is not None and not self._in_air:
@@ -598,8 +605,6 @@ class VehicleModel:
                 if dl > 0 and tn - self._t_landed >= dl:
                     self._disarm(tn, "Disarmed by landing")
                     return
-                if self._climb_requested() and self._takeoff_req_t is None:
-                    self._t_landed = None
         elif self._phase == _CONTACT:
             if tn - self._t_contact >= p.land_detect_s:
                 self._phase = _GROUND

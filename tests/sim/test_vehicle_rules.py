@@ -248,6 +248,37 @@ def test_hold_failsafe_does_not_clear_by_itself():
     assert f.cmd("offboard").result == "accepted" and f.veh.mode == "OFFBOARD" and not f.veh.failsafe
 
 
+def test_landing_then_taking_off_again_is_not_disarmed():
+    """POSCTL failsafe descent to the ground, landing detected; the stream resumes (OFFBOARD by itself) and the
+    z setpoint asks to climb: it takes off again instead of being auto-disarmed."""
+    f = Flight()
+    f.airborne()
+    f.sp = None
+    for _ in range(150):
+        f.run(0.1)
+        if "Landing detected" in f.texts():
+            break
+    f.run(1.0)
+    assert f.veh.landed_state == "on_ground" and f.veh.armed and f.veh.mode == "POSCTL"
+    f.sp = HOVER
+    f.run(0.1)
+    assert f.veh.mode == "OFFBOARD"
+    f.run(12.0)
+    assert f.veh.armed and f.veh.landed_state == "in_air" and abs(f.veh.position_ned[2] + 2.0) < 0.2
+
+
+def test_land_on_the_ground_disarms():
+    f = Flight()
+    f.sp = VehicleSetpoint(stamp=0.0, vx_m_s=0.0, vy_m_s=0.0, z_m=0.0, yaw_rad=0.0)
+    f.run(1.5)
+    f.cmd("offboard")
+    f.cmd("arm")
+    f.run(1.0)
+    assert f.cmd("land").result == "accepted"
+    f.run(2.1)
+    assert not f.veh.armed and "Disarmed by landing" in f.texts()
+
+
 def test_unknown_command_is_unsupported():
     f = Flight()
     out = f.cmd("takeoff")
@@ -264,9 +295,9 @@ def test_bad_setpoints_are_counted_and_reported_not_fatal():
     assert f.veh.rejected_setpoints == 3
     ev = f.veh.drain_events()
     assert [e.kind for e in ev] == ["setpoint_refused"]  # rate-limited: one event for the burst
-    f.veh.step(0.2, -0.01)  # a bad step is ignored
+    f.veh.step(0.2, -0.01)  # a bad step is counted and ignored
     f.veh.step(0.2, float("nan"))
-    assert f.veh.time_s == 0.0
+    assert f.veh.time_s == 0.0 and f.veh.rejected_steps == 2
     assert f.cmd("arm").result == "temporarily_rejected"  # refused setpoints are no proof of life
 
 
