@@ -206,6 +206,16 @@ def main(argv: list[str] | None = None) -> int:
         bus.subscribe(SIM_CLOCK, on_clock, SimClock)
         for topic in RECORDED:
             bus.subscribe(topic, (lambda tp: (lambda r: rec.add(tp, r.msg)))(topic))
+        if args.viewer != "none" and viewer_available():
+            v_args = ["viewer", *common] + ([] if args.devices else ["--clock", "sim"])
+            if args.viewer == "record":
+                v_args += ["--save", str(out / "recording.rrd")]
+            else:
+                web_port, grpc_port = free_port(), free_port()
+                v_args += ["--serve-web", str(web_port), "--grpc-port", str(grpc_port)]
+                print(f"uwbf sim: live view on http://127.0.0.1:{web_port}", file=sys.stderr)
+            children.append(Child("viewer", uwbf_argv(*v_args), log_dir))
+            time.sleep(0.5)  # let it subscribe before the world starts
         fol_args = ["follower", *common, "--clock", "sim", "--auto-start", "--config", sc.config, "--controller", sc.controller]
         for k, v in sc.follower_overrides.items():
             fol_args += ["--set", f"{k}={v}"]
@@ -225,15 +235,6 @@ def main(argv: list[str] | None = None) -> int:
         else:
             children.append(Child("follower", uwbf_argv(*fol_args), log_dir))
             children.append(Child("sim-world", uwbf_argv(*world_args), log_dir))
-        if args.viewer != "none" and viewer_available():
-            v_args = ["viewer", *common, "--clock", "sim"]
-            if args.viewer == "record":
-                v_args += ["--save", str(out / "recording.rrd")]
-            else:
-                web_port, grpc_port = free_port(), free_port()
-                v_args += ["--serve-web", str(web_port), "--grpc-port", str(grpc_port)]
-                print(f"uwbf sim: live view on http://127.0.0.1:{web_port}", file=sys.stderr)
-            children.append(Child("viewer", uwbf_argv(*v_args), log_dir))
         wall_limit = 90.0 + 3.0 * sc.duration_s / speed
         last_print = 0.0
         while not stop.is_set() and not ended.is_set():
