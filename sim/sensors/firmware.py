@@ -20,9 +20,8 @@ from __future__ import annotations
 import collections
 import math
 
-import numpy as np
 
-from sim.sensors.base import DEG, HALF_PI, Geometry, UwbSensorBase
+from sim.sensors.base import DEG, Geometry, UwbSensorBase
 from sim.targets.base import CfgReader
 
 C_M_S = 299_792_458.0
