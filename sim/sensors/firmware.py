@@ -20,7 +20,6 @@ from __future__ import annotations
 import collections
 import math
 
-
 from sim.sensors.base import DEG, Geometry, UwbSensorBase
 from sim.targets.base import CfgReader
 
