@@ -1,7 +1,7 @@
 """A fake Qualisys QTM RT server (protocol 1.x, little-endian TCP) for tests and `uwbf sim --devices`.
 
 Speaks what the qtm-rt client uses: the greeting "QTM RT Interface connected", ``version``,
-``qtmversion``, ``byteorder``, ``getparameters 6d`` (XML with the body names), ``streamframes
+``qtmversion``, ``byteorder``, ``getparameters 6d`` (XML with the body names), ``getcurrentframe 6d``, ``streamframes
 allframes|frequency:N 6d`` (data packets with a 6D component: per body position in mm and the rotation
 matrix as 9 float32 in COLUMN-major order, as real QTM sends it; NaN for an untracked body),
 ``streamframes stop`` and disconnect. Runs an asyncio loop in a background thread.
@@ -259,6 +259,11 @@ class FakeQtmServer:
                         writer.write(_text(XML, self.parameters_xml()))
                     else:
                         writer.write(_text(ERROR, "Parse error: only 6d parameters in this fake"))
+                elif words[0] == "getcurrentframe":
+                    if "6d" in words[1:]:
+                        writer.write(self.data_packet())
+                    else:
+                        writer.write(_text(ERROR, "Parse error: only the 6d component in this fake"))
                 elif words[0] == "streamframes":
                     if stream is not None:
                         stream.cancel()

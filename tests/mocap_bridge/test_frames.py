@@ -167,3 +167,22 @@ def test_body_convention_setting():
     assert math.degrees(abs(math.atan2(r_flu[2, 1], r_flu[2, 2]))) == pytest.approx(180.0)
     with pytest.raises(ValueError, match="body_convention"):
         lab_pose_to_ned((0, 0, 0), m, "zup", "nwu")
+
+
+def test_fake_server_current_frame_and_errors():
+    import qtm_rt
+
+    async def go(port):
+        conn = await qtm_rt.connect("127.0.0.1", port=port, version="1.25", timeout=3)
+        pkt = await conn.get_current_frame(components=["6d"])
+        with pytest.raises(qtm_rt.QRTCommandException):
+            await conn.get_parameters(parameters=["3d"])
+        conn.disconnect()
+        return pkt
+
+    with FakeQtmServer(bodies=["drone"], lab_frame="zdown") as srv:
+        srv.update("drone", (0.25, 0.5, -1.0), yaw_quat(0.0))
+        pkt = asyncio.run(go(srv.port))
+        (pos, _rot), = pkt.get_6d()[1]
+        assert (pos.x, pos.y, pos.z) == pytest.approx((250.0, 500.0, -1000.0))
+        assert srv.commands[-1] == "getparameters 3d"
