@@ -34,8 +34,10 @@ def test_pacing_blocks_states_and_time():
     assert w.t == pytest.approx(2.0) and w.n == 200
     assert states == 100  # 50 Hz
     assert blocks == list(range(1, 21))  # 10 Hz, counting from 1, no dropouts configured
-    # the drone sits at the origin, the paper's target 2.3 m ahead on the ground (tag height 0): slant range
-    assert abs(w.measure(w.t).range_m - 2.3) < 0.1
+    # the drone sits at the origin, the paper's target 2.3 m ahead, its tag 2 m up (the scenario's tag height):
+    # the sensor reports the slant range
+    assert w.target.pose(0.0)[0][2] == pytest.approx(-2.0)
+    assert abs(w.measure(w.t).range_m - math.hypot(2.3, 2.0)) < 0.1
 
 
 def test_commands_return_results_with_ids_and_follow_px4_rules():
