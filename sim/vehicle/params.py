@@ -104,12 +104,12 @@ class VehicleParams:
     mocap_position_sigma_m: float = 0.001
     mocap_velocity_sigma_m_s: float = 0.005
     mocap_yaw_sigma_rad: float = 0.002
-    # gps: stationary std of the walk (x, y, z); over a 12 s hover its std is about half of it, 9-20 cm and
-    # 3.9 deg in yaw, as the SIH hover showed (11-21 cm, 4.4 deg); flight-long 18-36 cm (SIH: 12-34 cm)
-    gps_position_sigma_m: tuple[float, float, float] = (0.2, 0.3, 0.38)
-    gps_yaw_sigma_rad: float = math.radians(7.5)
-    gps_walk_tau_s: float = 6.0  # correlation time of the walk
-    gps_rate_tau_s: float = 1.5  # correlation time of its rate (keeps the sample jitter at 2-3 mm)
+    # gps: stationary std of the walk (x, y, z). Over a 12 s hover its std is 9-20 cm and 4 deg in yaw, as on the
+    # SIH hover (11-21 cm, 4.4 deg); flight-long 14-29 cm (SIH: 12-34 cm); sample-to-sample 2.5-3.5 mm
+    gps_position_sigma_m: tuple[float, float, float] = (0.15, 0.23, 0.3)
+    gps_yaw_sigma_rad: float = math.radians(6.2)
+    gps_walk_tau_s: float = 3.0  # correlation time of the walk
+    gps_rate_tau_s: float = 1.0  # correlation time of its rate (keeps the sample jitter at millimetres)
     gps_jitter_m: float = 0.002  # white sample-to-sample noise
 
     # --- wind: a disturbance the velocity loop rejects (NED, m/s) ---
