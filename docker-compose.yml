@@ -23,11 +23,16 @@ x-uwbf: &uwbf
   stop_grace_period: 5s       # every service closes its session within ~1 s of SIGTERM
   restart: "no"
   networks: [uwbf]
+  environment:
+    # a client that waits for the router instead of exiting when it starts first
+    ZENOH_CONFIG: /etc/uwbf/zenoh/compose-client.json5
 
 services:
   router:
     <<: *uwbf
     command: ["router", "--listen", "tcp/0.0.0.0:7447"]
+    environment:
+      ZENOH_CONFIG: ""        # the embedded router config, not the clients' file
     healthcheck:
       test: ["CMD", "uwbf-healthcheck", "--connect", "tcp/127.0.0.1:7447", "router"]
       interval: 5s
@@ -63,6 +68,7 @@ services:
     <<: *uwbf
     command: ["viewer", "--connect", "tcp/router:7447", "--clock", "sim", "--serve-web", "9090", "--grpc-port", "9876"]
     environment:
+      ZENOH_CONFIG: /etc/uwbf/zenoh/compose-client.json5
       UWBF_SAVE: "${UWBF_VIEWER_SAVE-/recordings/viewer.rrd}"
     ports:
       - "${WEB_PORT:-9090}:9090"
@@ -81,6 +87,8 @@ services:
   sim-devices:
     <<: *uwbf
     profiles: ["devices"]
+    environment:
+      ZENOH_CONFIG: ""        # the launcher runs its own router and clients inside this container
     command: ["sim", "--devices", "--scenario", "${UWBF_SCENARIO:-paper-sim}", "--viewer", "none", "--out", "/recordings/devices", "--quiet"]
     volumes:
       - recordings:/recordings

@@ -29,6 +29,7 @@ COPY sim sim
 RUN pip install --no-deps . && rm -rf build *.egg-info \
     && (rerun analytics disable >/dev/null 2>&1 || true)
 COPY deploy/healthcheck.py /usr/local/bin/uwbf-healthcheck
+COPY deploy/zenoh/compose-client.json5 /etc/uwbf/zenoh/compose-client.json5
 RUN sed -i '1s|.*|#!/opt/uwbf/bin/python|' /usr/local/bin/uwbf-healthcheck && chmod 755 /usr/local/bin/uwbf-healthcheck \
     && uwbf --help >/dev/null && uwbf-healthcheck --help >/dev/null
 

@@ -4,8 +4,9 @@
     uwbf-healthcheck [--connect tcp/router:7447] [--vehicle uav1] [--timeout-s 2] SERVICE
     uwbf-healthcheck --connect tcp/127.0.0.1:7447 router     # the router answers (a session reaches it)
 
-Exit 1 when the token is absent or the router is unreachable within the timeout. The endpoint defaults to
-UWBF_CONNECT (comma-separated) or tcp/127.0.0.1:7447; credentials come from ZENOH_CONFIG if set.
+Exit 1 when the token is absent or the router is unreachable within the timeout. The endpoint: --connect,
+else UWBF_CONNECT (comma-separated), else the one in ZENOH_CONFIG (which also gives the credentials), else
+tcp/127.0.0.1:7447.
 """
 
 from __future__ import annotations
@@ -23,12 +24,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vehicle", default=os.environ.get("UWBF_VEHICLE") or "uav1")
     p.add_argument("--timeout-s", type=float, default=2.0)
     a = p.parse_args(argv)
-    from schemas.keys import alive_key
-    from services.runtime.config import CommonSettings
-    from services.runtime.session import open_session
+    import zenoh
 
-    connect = a.connect or [e for e in (os.environ.get("UWBF_CONNECT") or "").split(",") if e] or ["tcp/127.0.0.1:7447"]
-    session = open_session(CommonSettings(connect=connect, vehicle=a.vehicle))
+    from schemas.keys import alive_key
+    from services.runtime.config import CommonSettings, SettingsError
+    from services.runtime.session import zenoh_config
+
+    connect = a.connect or [e for e in (os.environ.get("UWBF_CONNECT") or "").split(",") if e]
+    if not connect and not os.environ.get("ZENOH_CONFIG"):
+        connect = ["tcp/127.0.0.1:7447"]
+    try:
+        cfg = zenoh_config(CommonSettings(connect=connect, vehicle=a.vehicle))
+        cfg.insert_json5("connect/timeout_ms", str(int(a.timeout_s * 1000)))  # never wait longer than asked
+        session = zenoh.open(cfg)
+    except (SettingsError, zenoh.ZError) as exc:
+        print(f"unhealthy: {exc}", file=sys.stderr)
+        return 1
     try:
         deadline = time.monotonic() + a.timeout_s
         while not list(session.info.routers_zid()):
