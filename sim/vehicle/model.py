@@ -515,6 +515,7 @@ class VehicleModel:
         self._a_roll = 1.0 - math.exp(-dt / p.roll_tau_s)
         self._a_zu = 1.0 - math.exp(-dt / p.z_tau_up_s)
         self._a_zd = 1.0 - math.exp(-dt / p.z_tau_down_s)
+        self._a_zb = 1.0 - math.exp(-dt / p.z_tau_end_climb_s)
         self._a_yaw = 1.0 - math.exp(-dt / p.yaw_rate_tau_s)
         n = max(1, int(round(p.z_delay_s / dt)))
         self._vz_ring = [0.0] * n
@@ -836,7 +837,13 @@ class VehicleModel:
         self._vz_i = i + 1 if i + 1 < len(ring) else 0
         # inner loop: the vertical velocity follows its (delayed) setpoint with a first-order lag
         vz = self._vz
-        vz_new = vz + (vz_cmd - vz) * (self._a_zu if vz_cmd < vz else self._a_zd)
+        if vz_cmd < vz:
+            a_z = self._a_zu  # more thrust
+        elif vz < 0.0:
+            a_z = self._a_zb  # less thrust to end a climb: the slowest (the SIH's overshoot upward)
+        else:
+            a_z = self._a_zd
+        vz_new = vz + (vz_cmd - vz) * a_z
         self._vz = vz_new
         self._z += 0.5 * (vz + vz_new) * dt
 

@@ -70,6 +70,9 @@ class VehicleParams:
     z_delay_s: float = 0.03  # delay inside the loop (vz_sp -> vz response)
     z_tau_up_s: float = 0.05  # inner lag while the vertical velocity goes up (more negative)
     z_tau_down_s: float = 0.035  # inner lag while it goes down
+    # inner lag while a climb slows down: 0.53 s gives the table's 5 % upward overshoot but then t90 1.8 s
+    # instead of 2.57 s; the SIH's overshoot is a slow creep past the setpoint (5 s in), so it is left neutral
+    z_tau_end_climb_s: float = 0.035
 
     # --- yaw: rate_sp = yaw_p wrap(yaw_sp - yaw), limited; rate follows with a first-order lag ---
     yaw_delay_s: float = 0.1
@@ -143,7 +146,7 @@ class VehicleParams:
             ):
                 if any(float(x) < 0 for x in vals):
                     raise ValueError(f"vehicle.{f.name}: {v!r} must not be negative")
-        for name in ("pitch_tau_s", "roll_tau_s", "z_tau_up_s", "z_tau_down_s", "yaw_rate_tau_s", "gps_walk_tau_s", "gps_rate_tau_s",
+        for name in ("pitch_tau_s", "roll_tau_s", "z_tau_up_s", "z_tau_down_s", "z_tau_end_climb_s", "yaw_rate_tau_s", "gps_walk_tau_s", "gps_rate_tau_s",
                      "gust_tau_s", "battery_endurance_s", "accel_gain"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"vehicle.{name}: must be > 0")

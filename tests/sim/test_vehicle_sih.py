@@ -96,8 +96,8 @@ def test_yaw_step_while_cruising_dips_the_velocity(trace, session):
 def test_height_step_up(trace, session):
     """z -2 -> -3: dead time 0.34, t63 1.33, t90 2.57, peak vertical speed 0.89 m/s.
 
-    The table's 5 % overshoot is held as an upper bound: the SIH ground truth of this step shows none (it is
-    in the GPS/baro estimate), and the model shows at most that much."""
+    The table's 5 % overshoot is held as an upper bound: it is a slow creep of PX4's GPS/baro estimate past the
+    setpoint 5 s after the step (the SIH ground truth shows none); a lag that makes it would cut t90 to 1.8 s."""
     m = step_metrics(trace.t, trace.z, session.mark("z_-2_to_-3"), -3.0, rate=trace.vz)
     close(m["dead_s"], 0.34, "dead time")
     close(m["t63_s"], 1.33, "t63")
@@ -266,3 +266,14 @@ def test_replayed_vx_steps_follow_the_real_truth(trace, session):
     assert rms < 0.16 and rms < 0.35 * rms_sp, (rms, rms_sp)
     assert np.corrcoef(model, truth)[0, 1] > 0.99
     assert float(np.sqrt(np.mean((model - est) ** 2))) < 0.09
+
+
+def test_calibration_table_prints_every_figure(session, capsys):
+    """`python -m sim.vehicle.calibrate` prints the SIH figure beside the model's for every row."""
+    from sim.vehicle.calibrate import comparison, main
+
+    assert main(["--dataset", str(SIH)]) == 0
+    out = capsys.readouterr().out
+    rows = comparison(replay_session(VehicleParams(), session), session)
+    assert len(rows) >= 45 and out.count("\n") == len(rows) + 2
+    assert "| take-off | liftoff_s | 3.1 |" in out
