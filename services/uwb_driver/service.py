@@ -207,12 +207,14 @@ class Driver:
         last_health = 0.0
         while not self.ctx.stop.is_set():
             data = link.read_chunk()
+            mono = time.monotonic()
             if data:
                 for item in self.parser.feed(data, self.ctx.now()):
                     self.handle(item)
                 if self.parser.errors:
                     self._report_bad_input()
-            mono = time.monotonic()
+                self._update_health()
+                last_health = mono
             if self.s.setup and self.s.silence_s > 0 and mono - self._last_report > self.s.silence_s:
                 self._error(f"no report for {self.s.silence_s:g} s: setting the device up again")
                 self._need_setup = True
