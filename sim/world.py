@@ -117,6 +117,8 @@ class World:
         self.vehicle = VehicleModel(_vehicle_params(scenario.vehicle), rv)
         self.target = build_target(target_cfg, rt)
         self.sensor = build_uwb_sensor(sensor_cfg, rs)
+        self._pose_t: float | None = None
+        self._pose = None
         self.n = 0  # steps taken
         self.block = 0  # UWB block index of the last block
         self.t = 0.0
@@ -165,8 +167,15 @@ class World:
             out.uwb = self.measure(t)
         return out
 
+    def _target_pose(self, t: float):
+        """The target's pose at ``t``, computed once per time (truth and the UWB block share it)."""
+        if self._pose_t != t:
+            self._pose = self.target.pose(t)
+            self._pose_t = t
+        return self._pose
+
     def target_truth(self, t: float) -> TruthPose:
-        pos, vel, yaw = self.target.pose(t)
+        pos, vel, yaw = self._target_pose(t)
         return TruthPose(
             stamp=t,
             x_m=float(pos[0]),
@@ -186,6 +195,6 @@ class World:
         return p + quat_rotate(self.vehicle.q, self._antenna_body)
 
     def measure(self, t: float) -> UwbMeasurement | None:
-        pos, _vel, yaw = self.target.pose(t)
+        pos, _vel, yaw = self._target_pose(t)
         q = yaw_quat(float(self.vehicle.yaw_rad)) if self._yaw_only_attitude else self.vehicle.q
         return self.sensor.measure(t, self.block, self.antenna_position(), q, pos, yaw)
