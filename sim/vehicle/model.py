@@ -33,6 +33,7 @@ from sim.vehicle import modes as M
 from sim.vehicle.params import VehicleParams
 
 G_M_S2 = 9.80665
+MAX_SUBSTEP_S = 0.01  # longer steps are split (the loops are stiff at 0.1 s)
 TWO_PI = 2.0 * math.pi
 
 ARM_DENIED = "Arming denied: Resolve system health failures first"
@@ -518,14 +519,27 @@ class VehicleModel:
         self._a_zb = 1.0 - math.exp(-dt / p.z_tau_end_climb_s)
         self._a_yaw = 1.0 - math.exp(-dt / p.yaw_rate_tau_s)
         n = max(1, int(round(p.z_delay_s / dt)))
-        self._vz_ring = [0.0] * n
+        old = getattr(self, "_vz_ring", None)
+        if old is not None and len(old) == n:
+            return  # same delay line: keep its contents (dt jitter)
+        fill = old[self._vz_i - 1] if old else 0.0  # the newest value
+        self._vz_ring = [fill] * n
         self._vz_i = 0
 
     def step(self, t: float, dt: float) -> None:
-        """Advances the vehicle from ``t`` to ``t + dt`` (s)."""
+        """Advances the vehicle from ``t`` to ``t + dt`` (s); steps longer than 10 ms are split."""
         if not (dt > 0.0) or not math.isfinite(dt) or not math.isfinite(t):
             self.rejected_steps += 1  # a bad step is counted and ignored
             return
+        if dt > MAX_SUBSTEP_S:
+            n = int(math.ceil(dt / MAX_SUBSTEP_S - 1e-9))
+            h = dt / n
+            for i in range(n):
+                self._step(t + i * h, h)
+        else:
+            self._step(t, dt)
+
+    def _step(self, t: float, dt: float) -> None:
         if dt != self._dt:
             self._set_dt(dt)
         tn = t + dt

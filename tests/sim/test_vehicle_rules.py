@@ -506,3 +506,34 @@ def test_param_change_takes_effect_live():
 
 def test_bench_function_runs():
     assert bench_steps_per_s(duration_s=1.0) > 0
+
+
+@pytest.mark.parametrize("dt", [0.005, 0.02, 0.1])
+def test_response_does_not_depend_on_the_step_size(dt):
+    """The same flight (take-off, a vx step, a yaw step) stepped at dt is the 10 ms flight within centimetres;
+    steps above 10 ms are split inside."""
+
+    def fly(step: float) -> np.ndarray:
+        veh = VehicleModel(VehicleParams(), np.random.default_rng(0))
+        out = []
+        n = int(round(20.0 / step))
+        every = max(1, int(round(0.1 / step)))
+        for i in range(n):
+            t = i * step
+            if i % every == 0:
+                fast = t >= 12.0
+                veh.apply_setpoint(t, VehicleSetpoint(stamp=t, vx_m_s=1.0 if fast else 0.0, vy_m_s=0.0, z_m=-2.0,
+                                                      yaw_rad=1.0 if fast else 0.0))
+            if abs(t - 1.5) < step / 2:
+                veh.command(t, "offboard")
+                veh.command(t, "arm")
+            veh.step(t, step)
+            if abs((t + step) % 1.0) < step / 2 or abs((t + step) % 1.0 - 1.0) < step / 2:
+                out.append((*veh.position_ned, veh.yaw_rad))
+        return np.array(out)
+
+    ref = fly(0.01)
+    got = fly(dt)
+    assert got.shape == ref.shape
+    assert np.max(np.abs(got[:, :3] - ref[:, :3])) < 0.04
+    assert np.max(np.abs(got[:, 3] - ref[:, 3])) < 0.02
