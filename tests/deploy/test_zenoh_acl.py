@@ -182,3 +182,33 @@ def test_ground_router_with_a_wrong_password_is_refused_by_the_drone(procs, tmp_
     finally:
         follower.close()
         g_viewer.close()
+
+
+def test_make_credentials_gives_working_unique_passwords(procs, tmp_path):
+    """deploy/zenoh/make-credentials.sh: no placeholder left, the generated client config connects, the
+    example password no longer does."""
+    import json as _json
+    import subprocess
+
+    from tests.conftest import REPO, uwbf_cmd, wait_port
+
+    dest = tmp_path / "etc"
+    r = subprocess.run(["sh", str(REPO / "deploy" / "zenoh" / "make-credentials.sh"), str(dest)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    texts = [p.read_text() for p in dest.rglob("*") if p.is_file()]
+    assert texts and not any("CHANGE-ME" in t for t in texts)
+    users = dict(line.split(":", 1) for line in (dest / "drone-users.txt").read_text().split())
+    assert len(set(users.values())) == len(users)  # one password per role
+    assert users["viewer"] == dict(line.split(":", 1) for line in (dest / "ground-users.txt").read_text().split())["viewer"]
+    port = free_port()
+    cfg = dest / "drone-router.json5"
+    cfg.write_text(cfg.read_text().replace('"tcp/0.0.0.0:7447"', _json.dumps(f"tcp/127.0.0.1:{port}")).replace("/etc/uwbf/zenoh/", f"{dest}/"))
+    procs.start(uwbf_cmd("router", "--zenoh-config", str(cfg)))
+    wait_port(port)
+    ep = f"tcp/127.0.0.1:{port}"
+    good = zenoh.Config.from_file(str(dest / "clients" / "follower.json5"))
+    good.insert_json5("connect/endpoints", _json.dumps([ep]))
+    good.insert_json5("connect/timeout_ms", "5000")
+    zenoh.open(good).close()
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(client_config("follower", ep)).close()  # the example password
