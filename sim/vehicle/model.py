@@ -105,8 +105,7 @@ class VehicleModel:
         self._yaw_rate = 0.0
         self._af = self._ar = 0.0  # thrust's horizontal acceleration in the yaw frame (forward, right), m/s^2
         self._ax = self._ay = 0.0  # last true horizontal acceleration (D term), m/s^2
-        self._ix = self._iy = self._iz = 0.0  # velocity integrals, m/s^2
-        self._azt = 0.0  # vertical thrust acceleration beyond hover, m/s^2 (down +)
+        self._ix = self._iy = 0.0  # horizontal velocity integrals, m/s^2
         self._phase = _GROUND
         # commander
         self.armed = False
@@ -458,8 +457,7 @@ class VehicleModel:
         self._hold = (x, y, z, yaw)
 
     def _reset_loops(self) -> None:
-        self._ix = self._iy = self._iz = 0.0
-        self._azt = 0.0
+        self._ix = self._iy = 0.0
         self._af = self._ar = 0.0
         self._ax = self._ay = 0.0
         self._vz_ring = [0.0] * len(getattr(self, "_vz_ring", [0.0]))
@@ -886,7 +884,6 @@ class VehicleModel:
             self._vx = self._vy = self._vz = 0.0
             self._yaw_rate = 0.0
             self._af = self._ar = 0.0
-            self._azt = self._iz = 0.0
             self._phase = _CONTACT
             self._t_contact = tn
             self._takeoff_climb = False
