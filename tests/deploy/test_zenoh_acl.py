@@ -77,9 +77,9 @@ def test_no_or_wrong_credentials_cannot_connect(drone_router):
     with pytest.raises(zenoh.ZError):
         zenoh.open(anonymous_config(drone_router)).close()
     with pytest.raises(zenoh.ZError):
-        zenoh.open(client_config("viewer", drone_router, password="not-the-password")).close()
+        zenoh.open(client_config("viewer", drone_router, password="not-the-password", timeout_ms=1500)).close()
     with pytest.raises(zenoh.ZError):
-        zenoh.open(client_config("viewer", drone_router, user="intruder", password="CHANGE-ME-viewer")).close()
+        zenoh.open(client_config("viewer", drone_router, user="intruder", password="CHANGE-ME-viewer", timeout_ms=1500)).close()
     # and the right credentials do connect (the refusals above are about credentials, not the router)
     s = open_client("viewer", drone_router)
     try:
@@ -211,4 +211,4 @@ def test_make_credentials_gives_working_unique_passwords(procs, tmp_path):
     good.insert_json5("connect/timeout_ms", "5000")
     zenoh.open(good).close()
     with pytest.raises(zenoh.ZError):
-        zenoh.open(client_config("follower", ep)).close()  # the example password
+        zenoh.open(client_config("follower", ep, timeout_ms=1500)).close()  # the example password

@@ -49,11 +49,11 @@ def start_router(procs, name: str, tmp: Path, connect: str | None = None, port: 
     return endpoint
 
 
-def client_config(role: str, endpoint: str, password: str | None = None, user: str | None = None) -> zenoh.Config:
+def client_config(role: str, endpoint: str, password: str | None = None, user: str | None = None, timeout_ms: int = 5000) -> zenoh.Config:
     """deploy/zenoh/clients/<role>.json5 pointed at ``endpoint``; ``password``/``user`` override its credentials."""
     cfg = zenoh.Config.from_file(str(ZDIR / "clients" / f"{role}.json5"))
     cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    cfg.insert_json5("connect/timeout_ms", "5000")  # the deploy files wait forever; a refused test client must fail
+    cfg.insert_json5("connect/timeout_ms", str(timeout_ms))  # the deploy files wait forever; a refused test client must fail
     if password is not None or user is not None:
         cfg.insert_json5("transport/auth/usrpwd", json.dumps({"user": user or role, "password": password or ""}))
     return cfg
