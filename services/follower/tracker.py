@@ -155,9 +155,10 @@ def _angle_and_grad(p_xy: np.ndarray, tag_z: float, frame: _Frame, geometry: str
     """The angle the sensor reads for a target at p_xy (rad) and its gradient wrt p_xy (rad/m)."""
     d = np.array([p_xy[0], p_xy[1], tag_z]) - frame.antenna_ned
     if geometry == "planar":
-        # azimuth in the (tilted) body frame: atan2(u_y, u_x), u = R^T d; roll and pitch matter when the tag
-        # is far below the antenna (2 m below at 1.5 m: 5 deg of roll moves the reading by about 7 deg)
-        rt = frame.r_body_to_ned.T
+        # the paper's simulated sensor: level, atan2(dy, dx) - yaw (roll and pitch ignored)
+        yaw = math.atan2(frame.r_body_to_ned[1, 0], frame.r_body_to_ned[0, 0])
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        rt = np.array([[cy, sy, 0.0], [-sy, cy, 0.0], [0.0, 0.0, 1.0]])
         u = rt @ d
         q = u[0] * u[0] + u[1] * u[1]
         if q < 1e-12:

@@ -202,6 +202,10 @@ class UwbfController:
         self._v_prev = v.copy()
         self._t_prev = now
 
+        # status: the filtered estimate at the latest measurement's stamp (FollowerStatus.measurement_age_s
+        # says how old it is; the evaluation judges it against the truth then); control uses the prediction
+        at_meas = self.tracker.estimate()
+        p_rep, v_rep, cov_rep = at_meas if at_meas is not None else (p_t, v_t, cov)
         bearing = math.atan2(-rel[1], -rel[0]) if dist > 0.2 else vehicle.yaw_rad
         # a dead band on the heading: small bearing errors are left to the next sample (damps the loop
         # heading -> measurement timing -> estimate -> heading)
@@ -211,11 +215,11 @@ class UwbfController:
             "planar_range_m": dist,
             "range_error_m": dist - c.following_distance_m,
             "theta_rad": bearing,
-            "target_x_m": float(p_t[0]),
-            "target_y_m": float(p_t[1]),
-            "target_cov_m2": (float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])),
-            "target_vx_m_s": float(v_t[0]),
-            "target_vy_m_s": float(v_t[1]),
+            "target_x_m": float(p_rep[0]),
+            "target_y_m": float(p_rep[1]),
+            "target_cov_m2": (float(cov_rep[0, 0]), float(cov_rep[0, 1]), float(cov_rep[1, 1])),
+            "target_vx_m_s": float(v_rep[0]),
+            "target_vy_m_s": float(v_rep[1]),
             "speed_cmd_m_s": float(np.hypot(v[0], v[1])),
             "integral_m_s": float(np.hypot(*(c.ki * self._integral))),
             "z_cmd_m": -c.flight_height_m,
