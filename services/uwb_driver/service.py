@@ -4,8 +4,13 @@ Opens the port (pyserial, raw), sets the device up for its firmware generation (
 then frames and parses every report (both generations accepted) and publishes one UwbMeasurement per
 block for the followed tag (``--tag 0x0001``, or ``all``), stamped when the report's last line was read.
 The port vanishing and coming back (USB unplugged) means: close, back off (doubling up to
-``reconnect_max_s``), reopen, set up again. Health (``uwbf status``): connected, reconnects, lines, bad
-lines by reason, stale and lost blocks, published, last error.
+``reconnect_max_s``), reopen, set up again. A device that ends its session by itself, or stays silent
+for ``silence_s``, is set up again. Health (``uwbf status``, ``uwbf/<vehicle>/health/uwb-driver``):
+port, firmware, connected, state (disconnected / setting_up / running), reconnects, open_attempts,
+setups, lines, bad_lines, bad_reasons {reason: n}, stale_blocks, lost_blocks, block_resets,
+measurements_parsed, published_measurements, other_tags, generation_seen, last_error, last_event.
+
+Note: flag values that start with '-' need the ``=`` form: ``--initf=-CHAN=9 -BLOCK=200``.
 """
 
 from __future__ import annotations
