@@ -26,13 +26,16 @@ def main(argv: list[str] | None = None) -> int:
     from sim.world import World, follower_config
 
     sc = resolve(args.scenario)
-    runs = []
+    runs, cpus = [], []
+    run_scenario(sc, 1, duration_s=5.0)  # warm-up: imports, caches
     for seed in range(1, args.repeat + 1):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run_scenario(sc, seed)
         runs.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     wall = statistics.median(runs)
     speedup = sc.duration_s / wall
+    cpu = statistics.median(cpus)  # CPU time: what the run costs, whatever else the host is doing
 
     # per-step costs, on the scenario's own models: the vehicle flying in offboard (take-off, then a velocity
     # setpoint stream at 10 Hz, as the follower sends), the sensor on a moving geometry
@@ -76,6 +79,8 @@ def main(argv: list[str] | None = None) -> int:
         "sim_s": sc.duration_s,
         "evaluate_wall_s": round(wall, 4),
         "evaluate_speedup_x": round(speedup, 1),
+        "evaluate_cpu_s": round(cpu, 4),
+        "evaluate_cpu_speedup_x": round(sc.duration_s / cpu, 1),
         "vehicle_step_us": round(veh_us, 2),  # in the air, with a 10 Hz setpoint stream (apply_setpoint included)
         "vehicle_state_estimate_us": round(est_us, 2),
         "sensor_measure_us": round(sens_us, 2),
@@ -85,7 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"evaluate {sc.name}: {sc.duration_s:.0f} s of sim in {wall:.3f} s wall (median of {args.repeat}) = {speedup:.0f}x real time (goal >= 500x)")
+        print(f"evaluate {sc.name}: {sc.duration_s:.0f} s of sim in {wall:.3f} s wall (median of {args.repeat}) = {speedup:.0f}x real time (goal >= 500x); "
+              f"CPU {cpu:.3f} s = {sc.duration_s / cpu:.0f}x")
         print(f"vehicle model step ({w.dt_s * 1000:.0f} ms, flying, 10 Hz setpoints): {veh_us:.1f} us; state_estimate: {est_us:.1f} us")
         print(f"UWB sensor ({sensor.model}) measure: {sens_us:.1f} us per block")
     return 0

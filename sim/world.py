@@ -17,7 +17,6 @@ AoA = atan2(dy, dx) - yaw), where it is given the heading only.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -37,8 +36,8 @@ def follower_config(scenario: Scenario):
 
 def quat_rotate(q, v: np.ndarray) -> np.ndarray:
     """Rotates ``v`` (body FRD) by the unit quaternion ``q`` (w, x, y, z; body -> NED)."""
-    w, x, y, z = (float(c) for c in q)
-    vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+    w, x, y, z = q
+    vx, vy, vz = v
     # t = 2 q_vec x v ; v' = v + w t + q_vec x t
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
@@ -52,17 +51,20 @@ def yaw_quat(yaw_rad: float) -> tuple[float, float, float, float]:
     return (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
 
 
-@dataclass
 class WorldOutput:
-    """What is due after one step, stamped ``t`` (s)."""
+    """What is due after one step, stamped ``t`` (s): events; state and truth (50 Hz); the UWB block (10 Hz:
+    ``uwb_due``, and ``uwb`` = what the module reported, None for a dropout)."""
 
-    t: float
-    events: list[VehicleEvent] = field(default_factory=list)
-    state: VehicleState | None = None  # 50 Hz
-    truth_vehicle: TruthPose | None = None  # 50 Hz
-    truth_target: TruthPose | None = None  # 50 Hz
-    uwb_due: bool = False  # a block was due (10 Hz) ...
-    uwb: UwbMeasurement | None = None  # ... and this is what the module reported (None: dropout)
+    __slots__ = ("t", "events", "state", "truth_vehicle", "truth_target", "uwb_due", "uwb")
+
+    def __init__(self, t: float, events: list[VehicleEvent]) -> None:
+        self.t = t
+        self.events = events
+        self.state: VehicleState | None = None
+        self.truth_vehicle: TruthPose | None = None
+        self.truth_target: TruthPose | None = None
+        self.uwb_due = False
+        self.uwb: UwbMeasurement | None = None
 
 
 def _vehicle_params(table: dict[str, Any]):
@@ -111,7 +113,6 @@ class World:
         # the paper's simulated sensor read AoA = atan2(dy, dx) - yaw: with aoa_geometry "planar" the sensor
         # is given the heading only (no roll / pitch), so the body's tilt in turns does not bias the angle
         self._yaw_only_attitude = sensor_cfg.get("aoa_geometry") == "planar"
-        self._antenna_body = np.array([0.0, 0.0, -self.antenna_height_m])
         ss = np.random.SeedSequence(self.seed)
         rv, rt, rs = (np.random.default_rng(s) for s in ss.spawn(3))
         self.vehicle = VehicleModel(_vehicle_params(scenario.vehicle), rv)
@@ -156,7 +157,7 @@ class World:
         self.vehicle.step(self.t, self.dt_s)
         self.n += 1
         t = self.t = self.n * self.dt_s
-        out = WorldOutput(t=t, events=self.vehicle.drain_events())
+        out = WorldOutput(t, self.vehicle.drain_events())
         if self.n % self._state_every == 0:
             out.state = self.vehicle.state_estimate(t)
             out.truth_vehicle = self.vehicle.truth(t)
@@ -176,23 +177,19 @@ class World:
 
     def target_truth(self, t: float) -> TruthPose:
         pos, vel, yaw = self._target_pose(t)
-        return TruthPose(
-            stamp=t,
-            x_m=float(pos[0]),
-            y_m=float(pos[1]),
-            z_m=float(pos[2]),
-            q=yaw_quat(yaw),
-            yaw_rad=float(yaw),
-            vx_m_s=float(vel[0]),
-            vy_m_s=float(vel[1]),
-            vz_m_s=float(vel[2]),
-            body="target",
-        )
+        x, y, z = pos.tolist()
+        vx, vy, vz = vel.tolist()
+        yaw = float(yaw)
+        h = 0.5 * yaw
+        return TruthPose(stamp=t, x_m=x, y_m=y, z_m=z, q=(math.cos(h), 0.0, 0.0, math.sin(h)), yaw_rad=yaw,
+                         vx_m_s=vx, vy_m_s=vy, vz_m_s=vz, body="target")
 
     def antenna_position(self) -> np.ndarray:
         """The antenna's true position, NED (m): the drone raised by the antenna height along body -z."""
         p = np.asarray(self.vehicle.position_ned, float)
-        return p + quat_rotate(self.vehicle.q, self._antenna_body)
+        if self.antenna_height_m == 0.0:
+            return p
+        return p + quat_rotate(self.vehicle.q, (0.0, 0.0, -self.antenna_height_m))
 
     def measure(self, t: float) -> UwbMeasurement | None:
         pos, _vel, yaw = self._target_pose(t)

@@ -82,8 +82,13 @@ def run_scenario(
         if out.status is not None:
             rec.status.append(out.status)
 
-    while not world.done:
-        out = world.step()
+    step = world.step
+    on_event, on_state, on_uwb, tick = core.on_vehicle_event, core.on_vehicle_state, core.on_uwb, core.tick
+    add_event, add_state, add_uwb = rec.events.append, rec.state.append, rec.uwb.append
+    add_tv, add_tt = rec.truth_vehicle.append, rec.truth_target.append
+    n_steps = int(round(sc.duration_s / world.dt_s))
+    for n in range(1, n_steps + 1):
+        out = step()
         now = out.t
         if pending:
             events, pending[:] = list(pending), []
@@ -91,18 +96,18 @@ def run_scenario(
         else:
             events = out.events
         for ev in events:
-            rec.events.append(ev)
-            handle(core.on_vehicle_event(ev, now))
+            add_event(ev)
+            handle(on_event(ev, now))
         if out.state is not None:
-            rec.state.append(out.state)
-            rec.truth_vehicle.append(out.truth_vehicle)
-            rec.truth_target.append(out.truth_target)
-            handle(core.on_vehicle_state(out.state, now))
+            add_state(out.state)
+            add_tv(out.truth_vehicle)
+            add_tt(out.truth_target)
+            handle(on_state(out.state, now))
         if out.uwb is not None:
-            rec.uwb.append(out.uwb)
-            handle(core.on_uwb(out.uwb, now))
-        if world.n % tick_every == tick_phase:
-            handle(core.tick(now))
+            add_uwb(out.uwb)
+            handle(on_uwb(out.uwb, now))
+        if n % tick_every == tick_phase:
+            handle(tick(now))
     traces = rec.traces()
     spec = metric_spec(sc, fcfg)
     metrics = compute_metrics(traces, spec)
