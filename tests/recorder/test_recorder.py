@@ -185,3 +185,29 @@ def test_a_recording_cut_short_still_replays_up_to_its_last_chunk(tmp_path):
         stamps = [json.loads(r.data)["stamp"] for r in read_samples(fh)]
     assert 150 <= len(stamps) < 200
     assert stamps == [float(i) for i in range(len(stamps))]
+
+
+def test_the_viewer_shows_a_replayed_recording(procs, router, zsession, tmp_path):
+    """record -> replay --as-fast -> `uwbf viewer --save`: the viewer just subscribes, so it shows the replay."""
+    pytest.importorskip("rerun")
+    from tests.viewer.test_viewer import read_rows
+
+    path = tmp_path / "run.mcap"
+    recorder = procs.start(uwbf_cmd("record", str(path), "--connect", router))
+    wait_for(lambda: _alive(zsession, "uwbf/*/alive/recorder"), timeout_s=20, what="the recorder")
+    _script(zsession)
+    time.sleep(0.3)
+    recorder.send_signal(signal.SIGTERM)
+    assert recorder.wait(15) == 0
+    rrd = tmp_path / "replayed.rrd"
+    viewer = procs.start(uwbf_cmd("viewer", "--connect", router, "--save", str(rrd), "--flush-period-s", "0.2"))
+    wait_for(lambda: _alive(zsession, "uwbf/*/alive/viewer"), timeout_s=20, what="the viewer")
+    replayer = procs.start(uwbf_cmd("replay", str(path), "--connect", router, "--as-fast"))
+    assert replayer.wait(30) == 0
+    wait_for(lambda: rrd.exists() and read_rows(rrd)[0].get("world/uav1/drone", 0) == 20, timeout_s=20, what="the replayed states in the viewer")
+    viewer.send_signal(signal.SIGTERM)
+    assert viewer.wait(15) == 0
+    rows = read_rows(rrd)[0]
+    assert rows["world/uav1/drone"] == 20  # the garbage sample was dropped by the viewer's decoder
+    assert rows["plots/uav2/range/measured_slant_m"] == 20  # msgpack samples replayed as msgpack, decoded
+    assert rows["log/uav1/commands"] == 1
