@@ -60,6 +60,13 @@ def _is_list(t: msgspec.inspect.Type) -> bool:
     return isinstance(t, (msgspec.inspect.ListType, msgspec.inspect.TupleType, msgspec.inspect.VarTupleType))
 
 
+def _wants_str(t: msgspec.inspect.Type) -> bool:
+    """A str field, or a Literal of strings (e.g. firmware "1.0" | "1.1": never parse its value as a number)."""
+    return isinstance(t, msgspec.inspect.StrType) or (
+        isinstance(t, msgspec.inspect.LiteralType) and all(isinstance(v, str) for v in t.values)
+    )
+
+
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
@@ -154,14 +161,14 @@ def resolve_settings(cls: type, service: str, namespace: argparse.Namespace | No
         if _is_list(ftype):
             merged[n] = [item for raw in v for item in str(raw).split(",") if item]
         elif isinstance(v, str):
-            merged[n] = _parse_scalar(v) if not isinstance(ftype, msgspec.inspect.StrType) else v
+            merged[n] = v if _wants_str(ftype) else _parse_scalar(v)
         else:
             merged[n] = v
     for n, v in list(merged.items()):
         ftype = next(f for f in _field_infos(cls) if f.name == n).type
         if isinstance(ftype, msgspec.inspect.Metadata):
             ftype = ftype.type
-        if isinstance(ftype, msgspec.inspect.StrType) and not isinstance(v, str):
+        if _wants_str(ftype) and not isinstance(v, (str, list, dict)):
             merged[n] = str(v)
     try:
         return msgspec.convert(merged, cls, strict=False)

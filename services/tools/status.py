@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
                     write_line(f"vehicle {v}: {', '.join(s)}")
                 for hk, h in health.items():
                     bad = h.get("invalid_total", 0)
-                    extra = {k: v for k, v in h.items() if k not in ("service", "vehicle", "received", "invalid", "published", "invalid_total", "last_error")}
+                    extra = {k: v for k, v in h.items() if k not in ("service", "vehicle", "received", "invalid", "published", "invalid_total")}
                     write_line(f"  {hk}: invalid samples {bad}; {json.dumps(extra, default=str)}")
                 for k, a in ages.items():
                     write_line(f"  {a['age_s']:7.3f} s ago  {k}")

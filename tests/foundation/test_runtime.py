@@ -127,3 +127,15 @@ def test_rate_limited_log_holds_back_and_counts():
     t[0] = 6.0
     assert log.warn("k", "bad %d", 4)
     assert messages == ["bad 1", "x", "bad 4 (+2 similar since last warning)"]
+
+
+def test_string_literal_settings_are_not_parsed_as_numbers():
+    from typing import Literal
+
+    class F(CommonSettings, kw_only=True):
+        firmware: Literal["1.0", "1.1"] = "1.0"
+
+    assert resolve_settings(F, "svc", _ns(firmware="1.1"), environ={}).firmware == "1.1"
+    assert resolve_settings(F, "svc", None, environ={"UWBF_FIRMWARE": "1.1"}).firmware == "1.1"
+    with pytest.raises(SettingsError, match="firmware"):
+        resolve_settings(F, "svc", _ns(firmware="2.0"), environ={})
