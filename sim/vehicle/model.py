@@ -208,11 +208,16 @@ class VehicleModel:
 
     @property
     def roll_pitch_rad(self) -> tuple[float, float]:
-        """Roll and pitch (rad, FRD) that tilt the thrust onto the commanded horizontal acceleration."""
+        """Roll and pitch (rad, FRD) that point the thrust along the horizontal force it makes: the vehicle's
+        acceleration plus the airframe's drag relative to the air (airframe_drag_per_s), in the yaw frame."""
         if self._phase != _AIR:
             return 0.0, 0.0
-        k = self.vehicle_params.accel_gain
-        af, ar = self._af * k, self._ar * k
+        c1 = self.vehicle_params.airframe_drag_per_s
+        wx, wy = self._wind()
+        tx = self._ax + c1 * (self._vx - wx)
+        ty = self._ay + c1 * (self._vy - wy)
+        cy, sy = math.cos(self._yaw), math.sin(self._yaw)
+        af, ar = cy * tx + sy * ty, -sy * tx + cy * ty
         pitch = -math.atan2(af, G_M_S2)
         roll = math.atan2(ar, math.hypot(af, G_M_S2))
         return roll, pitch
@@ -679,7 +684,7 @@ class VehicleModel:
         return buf[i:i + n]
 
     def _step_fall(self, dt: float) -> None:
-        c = self.vehicle_params.drag_per_s
+        c = self.vehicle_params.airframe_drag_per_s
         wx, wy = self._wind()
         self._vx += -c * (self._vx - wx) * dt
         self._vy += -c * (self._vy - wy) * dt
@@ -811,11 +816,16 @@ class VehicleModel:
         thx = k * (cyt * af - syt * ar)
         thy = k * (syt * af + cyt * ar)
 
-        # ---- horizontal physics: thrust against linear drag relative to the air
+        # ---- horizontal response: the fitted damping acts on the ground velocity, the wind pushes through the
+        # airframe's drag
         c = p.drag_per_s
-        wx, wy = self._wind() if (self._gust_on or p.wind_ned_m_s[0] or p.wind_ned_m_s[1]) else (0.0, 0.0)
-        ax = thx - c * (vx - wx)
-        ay = thy - c * (vy - wy)
+        ax = thx - c * vx
+        ay = thy - c * vy
+        if self._gust_on or p.wind_ned_m_s[0] or p.wind_ned_m_s[1]:
+            wx, wy = self._wind()
+            c1 = p.airframe_drag_per_s
+            ax += c1 * wx
+            ay += c1 * wy
         self._ax, self._ay = ax, ay
         self._vx = vx + ax * dt
         self._vy = vy + ay * dt

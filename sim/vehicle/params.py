@@ -60,7 +60,10 @@ class VehicleParams:
     roll_tau_s: float = 0.10  # ... about the roll axis (sideways accel)
     accel_gain: float = 1.89  # achieved / commanded horizontal acceleration (the SIH's thrust model)
     yaw_coupling_s: float = 0.78  # the thrust direction trails a yaw rotation by yaw rate x this
-    drag_per_s: float = 2.18  # linear drag of the SIH airframe, (m/s^2)/(m/s)
+    # the fitted response: v' = accel_gain * a_cmd (lagged) - drag_per_s * v (+ airframe_drag_per_s * wind). The
+    # tilt (and the wind's push) use the airframe's real linear drag: steady 4.8 deg pitch at 0.85 m/s on SIH
+    drag_per_s: float = 2.18  # fitted damping of the horizontal response, (m/s^2)/(m/s)
+    airframe_drag_per_s: float = 1.0  # the SIH airframe's linear drag, (m/s^2)/(m/s)
     xy_integral_max_m_s2: float = 5.0  # anti-windup bound of the velocity integral
     max_horizontal_accel_m_s2: float = 9.81  # also bounded by the tilt limit g tan(MPC_TILTMAX_AIR)
 

@@ -88,6 +88,8 @@ class Trace:
     modes: list[str]
     events: list  # VehicleEvent
     outcomes: dict[str, object] = field(default_factory=dict)
+    roll: np.ndarray | None = None  # rad, FRD
+    pitch: np.ndarray | None = None
 
 
 def replay_session(params: VehicleParams | None = None, session: Session | None = None, dt_s: float = 0.01,
@@ -126,11 +128,11 @@ def replay_session(params: VehicleParams | None = None, session: Session | None 
         veh.step(t, dt_s)
         events.extend(veh.drain_events())
         if i % out_every == 0:
-            rows.append((t + dt_s, *veh.position_ned, *veh.velocity_ned, veh.yaw_rad))
+            rows.append((t + dt_s, *veh.position_ned, *veh.velocity_ned, veh.yaw_rad, *veh.roll_pitch_rad))
             modes.append(veh.mode)
     a = np.array(rows)
     return Trace(t=a[:, 0], x=a[:, 1], y=a[:, 2], z=a[:, 3], vx=a[:, 4], vy=a[:, 5], vz=a[:, 6], yaw=a[:, 7],
-                 modes=modes, events=events, outcomes=outcomes)
+                 modes=modes, events=events, outcomes=outcomes, roll=a[:, 8], pitch=a[:, 9])
 
 
 def real_trace(session: Session) -> Trace:

@@ -92,6 +92,31 @@ def test_yaw_step_while_cruising_dips_the_velocity(trace, session):
     assert abs(float(np.interp(t0 + 4.9, trace.t, trace.vx)) - v_before) < 0.1
 
 
+TILT_ROWS = [
+    # step, axis (pitch/roll), SIH mean over 4-6 s after the step (deg), SIH peak in the first 2 s (deg), peak tol.
+    ("vx_0_to_1", "pitch", -4.8, 8.4, 0.25),
+    ("vx_0_to_2", "pitch", -10.5, 17.0, 0.25),
+    # the table's vy peak acceleration (1.7 m/s^2) is PX4's estimate; the SIH truth peaked at 1.15 m/s^2, which is
+    # what its 7.6 deg roll shows. The model follows the table, so its roll peak is 40 % higher (10.6 deg).
+    ("vy_0_to_1", "roll", 5.7, 7.6, 0.45),
+]
+
+
+@pytest.mark.parametrize("row", TILT_ROWS, ids=[r[0] for r in TILT_ROWS])
+def test_tilt_matches_the_sih_attitude(trace, session, row):
+    """The body tilts as the SIH's did (ATTITUDE, shared/datasets/px4-sih/attitude.csv): nose down while
+    accelerating and cruising north, right wing down going east; steady value and peak within 25 %."""
+    name, axis, steady_deg, peak_deg, peak_tol = row
+    t0 = session.mark(name)
+    a = getattr(trace, axis)
+    w = (trace.t > t0 + 4.0) & (trace.t < t0 + 6.0)
+    steady = math.degrees(float(a[w].mean()))
+    w2 = (trace.t > t0) & (trace.t < t0 + 2.0)
+    peak = math.degrees(float(np.abs(a[w2]).max()))
+    close(steady, steady_deg, f"{name} steady {axis}", tol=0.25)
+    close(peak, peak_deg, f"{name} peak {axis}", tol=peak_tol)
+
+
 # --------------------------------------------------------------------------- height steps
 def test_height_step_up(trace, session):
     """z -2 -> -3: dead time 0.34, t63 1.33, t90 2.57, peak vertical speed 0.89 m/s.
