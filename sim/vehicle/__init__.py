@@ -3,7 +3,7 @@
 See docs/contracts.md ("Simulated world parts") and sim/vehicle/model.py.
 """
 
-from sim.vehicle.bench import bench_steps_per_s
+from sim.vehicle.bench import bench_steps_per_s, bench_summary
 from sim.vehicle.model import CommandOutcome, VehicleModel, quat_from_euler, wrap_pi
 from sim.vehicle.params import VehicleParams, default_px4_params
 
@@ -12,6 +12,7 @@ __all__ = [
     "VehicleModel",
     "VehicleParams",
     "bench_steps_per_s",
+    "bench_summary",
     "default_px4_params",
     "quat_from_euler",
     "wrap_pi",

@@ -36,3 +36,13 @@ def bench_steps_per_s(duration_s: float = 20.0, dt_s: float = 0.01, estimate: st
         veh.step(t, dt_s)
     wall = time.perf_counter() - t0
     return n / wall if wall > 0 else float("inf")
+
+
+def bench_summary(duration_s: float = 20.0) -> dict[str, float]:
+    """Steps per second and microseconds per step for both estimate grades (for ``uwbf bench``)."""
+    out: dict[str, float] = {}
+    for grade in ("mocap", "gps"):
+        sps = bench_steps_per_s(duration_s=duration_s, estimate=grade)
+        out[f"vehicle_{grade}_steps_per_s"] = round(sps)
+        out[f"vehicle_{grade}_us_per_step"] = round(1e6 / sps, 2)
+    return out

@@ -504,8 +504,12 @@ def test_param_change_takes_effect_live():
     assert f.veh.mode == "AUTO.LAND"
 
 
-def test_bench_function_runs():
+def test_bench_functions_run():
+    from sim.vehicle import bench_summary
+
     assert bench_steps_per_s(duration_s=1.0) > 0
+    s = bench_summary(duration_s=0.5)
+    assert set(s) == {"vehicle_mocap_steps_per_s", "vehicle_mocap_us_per_step", "vehicle_gps_steps_per_s", "vehicle_gps_us_per_step"}
 
 
 @pytest.mark.parametrize("dt", [0.005, 0.02, 0.1])
