@@ -143,6 +143,7 @@ class VehicleModel:
         self._bias_rate = [0.0, 0.0, 0.0, 0.0]  # m/s, rad/s
         self._bias_t: float | None = None
         self._gps = p.estimate == "gps"
+        self._walk_last = (False, False, False, False)
         self._nbuf: list[float] = []
         self._nbuf_i = 0
         self._gust = [0.0, 0.0]
@@ -268,18 +269,20 @@ class VehicleModel:
         p = self.vehicle_params
         roll, pitch = self.roll_pitch_rad
         n = self._normals(7)
-        if self._gps:
+        walk = self._walk_axes()
+        if any(walk):
             self._advance_bias(t)
-            b, br = self._bias, self._bias_rate
-            s = p.gps_jitter_m
-            x, y, z = self._x + b[0] + s * n[0], self._y + b[1] + s * n[1], self._z + b[2] + s * n[2]
-            vx, vy, vz = self._vx + br[0] + 0.01 * n[3], self._vy + br[1] + 0.01 * n[4], self._vz + br[2] + 0.01 * n[5]
-            yaw = wrap_pi(self._yaw + b[3] + 0.002 * n[6])
-        else:
-            s, sv = p.mocap_position_sigma_m, p.mocap_velocity_sigma_m_s
-            x, y, z = self._x + s * n[0], self._y + s * n[1], self._z + s * n[2]
-            vx, vy, vz = self._vx + sv * n[3], self._vy + sv * n[4], self._vz + sv * n[5]
-            yaw = wrap_pi(self._yaw + p.mocap_yaw_sigma_rad * n[6])
+        b, br = self._bias, self._bias_rate
+        sp, sv, sy = p.mocap_position_sigma_m, p.mocap_velocity_sigma_m_s, p.mocap_yaw_sigma_rad
+        sg, sgv = p.gps_jitter_m, 0.01
+        # per axis: vision (mocap) white noise, or the walk plus its jitter
+        x = self._x + (b[0] + sg * n[0] if walk[0] else sp * n[0])
+        y = self._y + (b[1] + sg * n[1] if walk[1] else sp * n[1])
+        z = self._z + (b[2] + sg * n[2] if walk[2] else sp * n[2])
+        vx = self._vx + (br[0] + sgv * n[3] if walk[0] else sv * n[3])
+        vy = self._vy + (br[1] + sgv * n[4] if walk[1] else sv * n[4])
+        vz = self._vz + (br[2] + sgv * n[5] if walk[2] else sv * n[5])
+        yaw = wrap_pi(self._yaw + (b[3] + 0.002 * n[6] if walk[3] else sy * n[6]))
         return VehicleState(
             stamp=max(0.0, float(t)),
             x_m=float(x),
@@ -638,9 +641,28 @@ class VehicleModel:
                 self._enter_land()
                 self._set_nav(tn, M.AUTO_LAND)
 
+    def _walk_axes(self) -> tuple[bool, bool, bool, bool]:
+        """Which of x, y, z, yaw carry the gps-grade walk: all with estimate "gps"; with "mocap", the axes the
+        vision input does not cover (EKF2_EV_CTRL bits 1 horizontal, 2 vertical, 8 yaw; height needs
+        EKF2_HGT_REF 3 as well), which then fall back to GPS/baro/mag."""
+        if self._gps:
+            return (True, True, True, True)
+        px = self.params
+        ev = int(px.get("EKF2_EV_CTRL", 15))
+        hgt = int(px.get("EKF2_HGT_REF", 3))
+        w = (not ev & 1, not ev & 1, not (ev & 2 and hgt == 3), not ev & 8)
+        if w != self._walk_last:
+            # an axis that vision now covers is reset onto it (EKF reset)
+            for i in range(4):
+                if not w[i]:
+                    self._bias[i] = 0.0
+                    self._bias_rate[i] = 0.0
+            self._walk_last = w
+        return w
+
     def _slow_update(self, tn: float, h: float) -> None:
         """20 Hz: the gps-grade bias the controller flies on, and the gusts."""
-        if self._gps:
+        if any(self._walk_axes()):
             self._advance_bias(tn)
         if self._gust_on:
             p = self.vehicle_params
@@ -661,7 +683,8 @@ class VehicleModel:
         tw, tr = p.gps_walk_tau_s, p.gps_rate_tau_s
         # stationary std of the leaky integral b' = r - b/tw of r (GM, tau tr, std sr): sr * tw * sqrt(tr/(tw+tr))
         k = 1.0 / (tw * math.sqrt(tr / (tw + tr)))
-        sr = [s_ * k for s_ in (*p.gps_position_sigma_m, p.gps_yaw_sigma_rad)]
+        walk = self._walk_axes()
+        sr = [s_ * k if w else 0.0 for s_, w in zip((*p.gps_position_sigma_m, p.gps_yaw_sigma_rad), walk)]
         b, r = self._bias, self._bias_rate
         while h_total > 1e-12:
             h = min(h_total, 0.05)

@@ -36,8 +36,9 @@ def default_px4_params() -> dict[str, float | int]:
         "MPC_LAND_SPEED": 0.7,  # m/s
         "MPC_LAND_CRWL": 0.3,  # m/s
         "MC_YAWRATE_MAX": 200.0,  # deg/s
-        "EKF2_EV_CTRL": 15,  # vision: horizontal pos, vertical pos, velocity, yaw
-        "EKF2_HGT_REF": 3,  # 3 vision (1 GPS, 0 baro)
+        # estimate "mocap": the axes vision does not cover walk as with "gps" (bits 1 hor. pos, 2 vert. pos, 4 vel, 8 yaw)
+        "EKF2_EV_CTRL": 15,
+        "EKF2_HGT_REF": 3,  # height reference: 3 vision (0 baro, 1 GPS): anything else makes z walk
     }
 
 

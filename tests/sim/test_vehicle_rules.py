@@ -541,3 +541,23 @@ def test_response_does_not_depend_on_the_step_size(dt):
     assert got.shape == ref.shape
     assert np.max(np.abs(got[:, :3] - ref[:, :3])) < 0.04
     assert np.max(np.abs(got[:, 3] - ref[:, 3])) < 0.02
+
+
+def test_vision_axes_follow_the_ekf2_parameters():
+    """Estimate "mocap" with EKF2_HGT_REF 0 (baro): x, y stay at millimetres, z walks like the gps grade;
+    with EKF2_EV_CTRL 15 and EKF2_HGT_REF 3 again, z snaps back onto the vision height."""
+    p = VehicleParams(estimate="mocap")
+    p.px4["EKF2_HGT_REF"] = 0
+    f = Flight(p, seed=2)
+    f.airborne()
+    errs = []
+    for _ in range(1000):
+        f.run(0.02)
+        st, tr = f.veh.state_estimate(f.t), f.veh.truth(f.t)
+        errs.append((st.x_m - tr.x_m, st.y_m - tr.y_m, st.z_m - tr.z_m))
+    e = np.array(errs)
+    assert np.all(e[:, :2].std(axis=0) < 0.003) and e[:, 2].std() > 0.02
+    f.veh.params["EKF2_HGT_REF"] = 3
+    f.run(0.1)
+    st, tr = f.veh.state_estimate(f.t), f.veh.truth(f.t)
+    assert abs(st.z_m - tr.z_m) < 0.005
