@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 
-def bench_steps_per_s(duration_s: float = 20.0, dt_s: float = 0.01, estimate: str = "mocap") -> float:
+def bench_steps_per_s(duration_s: float = 60.0, dt_s: float = 0.01, estimate: str = "mocap") -> float:
     """Model steps per wall-clock second while flying: take-off, then 10 Hz velocity setpoints (vx, vy, z, yaw).
 
     ``duration_s`` is simulated time; the figure counts step() calls plus the 10 Hz setpoints and the 50 Hz
@@ -38,7 +38,7 @@ def bench_steps_per_s(duration_s: float = 20.0, dt_s: float = 0.01, estimate: st
     return n / wall if wall > 0 else float("inf")
 
 
-def bench_summary(duration_s: float = 20.0) -> dict[str, float]:
+def bench_summary(duration_s: float = 60.0) -> dict[str, float]:
     """Steps per second and microseconds per step for both estimate grades (for ``uwbf bench``)."""
     out: dict[str, float] = {}
     for grade in ("mocap", "gps"):
