@@ -5,12 +5,16 @@ from __future__ import annotations
 import time
 
 
-def bench_steps_per_s(duration_s: float = 60.0, dt_s: float = 0.01, estimate: str = "mocap") -> float:
+def bench_steps_per_s(duration_s: float = 60.0, dt_s: float = 0.01, estimate: str = "mocap", repeats: int = 3) -> float:
     """Model steps per wall-clock second while flying: take-off, then 10 Hz velocity setpoints (vx, vy, z, yaw).
 
     ``duration_s`` is simulated time; the figure counts step() calls plus the 10 Hz setpoints and the 50 Hz
-    state estimates a world would ask for.
+    state estimates a world would ask for. The best of ``repeats`` runs (the machine is shared).
     """
+    return max(_one_run(duration_s, dt_s, estimate) for _ in range(max(1, repeats)))
+
+
+def _one_run(duration_s: float, dt_s: float, estimate: str) -> float:
     import numpy as np
 
     from schemas import VehicleSetpoint
