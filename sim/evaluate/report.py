@@ -9,13 +9,13 @@ from sim.evaluate.figures import FIGURES
 
 # (metric, label, paper's figure, our pass criterion: (op, value) or None)
 PAPER_SIM = [
-    ("loc_err_max_x_m", "max |x| target localization error (m)", "never above 0.3 (Fig. 23a)", ("<", 0.3)),
-    ("loc_err_max_y_m", "max |y| target localization error (m)", "never above 0.3 (Fig. 23b)", ("<", 0.3)),
+    ("loc_err_max_x_m", "max abs(x) target localization error (m)", "never above 0.3 (Fig. 23a)", ("<", 0.3)),
+    ("loc_err_max_y_m", "max abs(y) target localization error (m)", "never above 0.3 (Fig. 23b)", ("<", 0.3)),
     ("loc_err_rms_m", "2-D RMS localization error (m)", "low, about 0 mean on the straight", None),
     ("rel_err_rms_m", "drone-relative position error RMS (m)", "-", None),
     ("range_err_mean_m", "mean planar range error (m)", "on average at the wanted 1.5 m (Fig. 20)", None),
     ("range_err_rms_m", "planar range error RMS (m)", "peaks at the start and at the turn", None),
-    ("range_err_max_m", "max |planar range error| (m)", "peaks at the start and at the turn", None),
+    ("range_err_max_m", "max abs(planar range error) (m)", "peaks at the start and at the turn", None),
     ("aoa_within_15deg_frac", "share of time true AoA within +-15 deg", "almost always (Fig. 19)", None),
     ("aoa_within_15deg_frac_outside_turn", "same, outside the sharp turn", "always except at the sharp turn", (">", 0.95)),
     ("height_err_rms_m", "height error RMS (m)", "well held (Fig. 21)", ("<", 0.1)),
@@ -25,13 +25,13 @@ PAPER_SIM = [
     ("land_events", "land events while following", "none", ("==", 0)),
 ]
 PAPER_REAL = [
-    ("loc_err_max_x_m", "max |x| target localization error (m)", "within 0.4 (Fig. 30); raw logs: 0.40", None),
-    ("loc_err_max_y_m", "max |y| target localization error (m)", "within 0.4 (Fig. 30); raw logs: 0.87", None),
+    ("loc_err_max_x_m", "max abs(x) target localization error (m)", "within 0.4 (Fig. 30); raw logs: 0.40", None),
+    ("loc_err_max_y_m", "max abs(y) target localization error (m)", "within 0.4 (Fig. 30); raw logs: 0.87", None),
     ("loc_err_rms_m", "2-D RMS localization error (m)", "raw logs: 0.28", None),
     ("rel_err_rms_m", "drone-relative position error RMS (m)", "-", None),
     ("range_err_mean_m", "mean planar range error (m)", "biased (Fig. 27)", None),
     ("range_err_rms_m", "planar range error RMS (m)", "-", None),
-    ("range_err_max_m", "max |planar range error| (m)", "-", None),
+    ("range_err_max_m", "max abs(planar range error) (m)", "-", None),
     ("aoa_within_15deg_frac", "share of time true AoA within +-15 deg", "-", None),
     ("height_err_rms_m", "height error RMS (m)", "similar to the simulation (Fig. 28)", None),
     ("min_separation_m", "minimum planar separation (m)", "-", (">", 0.5)),
@@ -39,11 +39,11 @@ PAPER_REAL = [
     ("land_events", "land events while following", "none", ("==", 0)),
 ]
 PAPER_HIGH_NOISE = [
-    ("loc_err_max_x_m", "max |x| target localization error (m)", "-", None),
-    ("loc_err_max_y_m", "max |y| target localization error (m)", "-", None),
+    ("loc_err_max_x_m", "max abs(x) target localization error (m)", "-", None),
+    ("loc_err_max_y_m", "max abs(y) target localization error (m)", "-", None),
     ("loc_err_rms_m", "2-D RMS localization error (m)", "-", None),
     ("range_err_rms_m", "planar range error RMS (m)", "-", None),
-    ("range_err_max_m", "max |planar range error| (m)", "-", None),
+    ("range_err_max_m", "max abs(planar range error) (m)", "-", None),
     ("aoa_within_15deg_frac", "share of time true AoA within +-15 deg", "-", None),
     ("height_err_rms_m", "height error RMS (m)", "-", None),
     ("min_separation_m", "minimum planar separation (m)", "-", (">", 0.5)),
