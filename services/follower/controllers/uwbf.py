@@ -51,7 +51,8 @@ LAW_DEFAULTS = {
     "max_dt_s": 0.5,
     "yaw_deadband_rad": math.radians(3.0),
     "behind_blend_m_s": 0.0,
-    "ff_caution": 1.0,  # feed-forward gain = s^2 / (s^2 + this * velocity variance)  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
+    "ff_caution": 1.0,
+    "ff_tau_s": 0.0,  # low-pass time constant of the feed-forward, s (0: none)  # feed-forward gain = s^2 / (s^2 + this * velocity variance)  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
 }
 # What the tracker must know about the sensor: how the angle is formed (array / planar) and the
 # firmware's moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default).
@@ -75,7 +76,10 @@ PROFILE_BY_PRESET = {
 def _tracker_params(config: FollowerConfig) -> TrackerParams:
     """Tracker settings: defaults < the preset's sensor profile < FollowerConfig.tracker_* fields; the
     heights always from the config (ground at the take-off point)."""
-    over = dict(PROFILE_BY_PRESET.get(config.name, {}))
+    over = {}
+    for prefix, prof in PROFILE_BY_PRESET.items():  # by name prefix, so tuned copies ("uwbf-sim-tuned") keep it
+        if config.name == prefix or config.name.startswith(prefix + "-"):
+            over = dict(prof)
     for f in fields(TrackerParams):
         v = getattr(config, "tracker_" + f.name, None)
         if v is not None:
@@ -112,6 +116,7 @@ class UwbfController:
         self._v_prev: np.ndarray | None = None
         self._t_prev: float | None = None
         self._target_dir: np.ndarray | None = None
+        self._v_ff_prev: np.ndarray | None = None
 
     def on_measurement(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> ControlCommand | None:
         self.tracker.update(
@@ -170,6 +175,14 @@ class UwbfController:
         pv = float(cov[2, 2] + cov[3, 3]) * self.law["ff_caution"]
         k_ff = speed_t**2 / (speed_t**2 + pv) if speed_t > 0 else 0.0
         v_ff = k_ff * v_t
+        tau = self.law["ff_tau_s"]
+        if tau > 0:  # first-order low-pass of the feed-forward (the estimate's velocity is its noisiest part)
+            if self._v_ff_prev is None:
+                self._v_ff_prev = v_ff
+            else:
+                a = dt / (tau + dt) if dt > 0 else 0.0
+                self._v_ff_prev = self._v_ff_prev + a * (v_ff - self._v_ff_prev)
+            v_ff = self._v_ff_prev
         v_pd = c.kp * e + c.kd * (v_ff - v_d)
         v_i = c.ki * self._integral
         v = v_ff + v_pd + v_i
