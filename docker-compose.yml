@@ -17,7 +17,7 @@ x-uwbf: &uwbf
     dockerfile: deploy/Dockerfile
     args:
       BASE_IMAGE: ${BASE_IMAGE:-python:3.11-slim}
-      EXTRAS: viewer,record
+      EXTRAS: viewer,record,report,mocap
   init: true                  # tini as PID 1 forwards SIGTERM to uwbf and reaps children
   stop_signal: SIGTERM
   stop_grace_period: 5s       # every service closes its session within ~1 s of SIGTERM
@@ -89,7 +89,8 @@ services:
     profiles: ["devices"]
     environment:
       ZENOH_CONFIG: ""        # the launcher runs its own router and clients inside this container
-    command: ["sim", "--devices", "--scenario", "${UWBF_SCENARIO:-paper-sim}", "--viewer", "none", "--out", "/recordings/devices", "--quiet"]
+    command: ["sim", "--devices", "--scenario", "${UWBF_SCENARIO:-paper-sim}", "--duration", "${UWBF_DEVICES_DURATION_S:-95}",
+              "--viewer", "record", "--no-figures", "--out", "/recordings/devices", "--quiet"]
     volumes:
       - recordings:/recordings
 

@@ -4,8 +4,9 @@
 ARG BASE_IMAGE=python:3.11-slim
 FROM ${BASE_IMAGE}
 
-# extras of uwb-follow to install (the viewer is about 500 MB; a drone image can leave it out)
-ARG EXTRAS=viewer,record
+# extras of uwb-follow to install (the viewer is about 500 MB; a drone image can leave it out; report
+# (matplotlib) is what `uwbf sim` writes its run folder with; mocap (qtm-rt) the device-level simulation needs)
+ARG EXTRAS=viewer,record,report,mocap
 ENV PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \

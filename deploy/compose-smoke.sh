@@ -7,7 +7,8 @@
 #
 # Environment: BASE_IMAGE (default: uwbf-base:bookworm if present, built by deploy/make-base-image.sh when
 # MAKE_BASE=1, else python:3.11-slim), UWBF_IMAGE (uwb-follow:latest), NO_BUILD=1 (reuse the image),
-# FOLLOW_TIMEOUT_S (180), COMPOSE ("docker compose" or "docker-compose"; detected).
+# FOLLOW_TIMEOUT_S (180), COMPOSE ("docker compose" or "docker-compose"; detected), SMOKE_DEVICES=1 (also run
+# the device-level profile for SMOKE_DEVICES_S seconds, default 30).
 # Not part of the test suite (an image build takes minutes on 2 cores).
 set -eu
 cd "$(dirname "$0")/.."
@@ -125,5 +126,17 @@ log "stopped in $dt s"
 t0=$(date +%s)
 $DC down -v --timeout 10 >/dev/null 2>&1 || fail "compose down failed"
 log "down in $(( $(date +%s) - t0 )) s"
+
+# 6. optional: the device-level profile (emulated devices, real drivers) for a short scenario
+if [ "${SMOKE_DEVICES:-}" = 1 ]; then
+    log "devices profile: uwbf sim --devices for ${SMOKE_DEVICES_S:-30} s"
+    UWBF_DEVICES_DURATION_S=${SMOKE_DEVICES_S:-30} timeout 300 $DC --profile devices up --no-build --exit-code-from sim-devices sim-devices \
+        >/tmp/uwbf-compose-devices.log 2>&1 || { tail -n 20 /tmp/uwbf-compose-devices.log; fail "device-level simulation failed"; }
+    $DC --profile devices run --rm --no-deps --entrypoint python sim-devices -c \
+        'import json; m = json.load(open("/recordings/devices/metrics.json")); print("device-level metrics:", json.dumps(m)[:300])' \
+        || fail "no metrics from the device-level run"
+    $DC --profile devices down -v --timeout 10 >/dev/null 2>&1 || true
+    log "devices profile ok"
+fi
 trap - EXIT INT TERM
 log "PASS"
