@@ -166,3 +166,21 @@ def test_viewer_bad_setting_exits_2_naming_it(procs):
     p = procs.start(uwbf_cmd("viewer", "--save", "/tmp/x.rrd", "--aoa-sign", "3"))
     assert p.wait(30) == 2
     assert "aoa_sign" in p.stderr.read()
+
+
+def test_viewer_serves_the_web_viewer_and_stops_on_sigterm(procs, router, tmp_path):
+    import urllib.request
+
+    from tests.conftest import free_port, wait_port
+
+    web, grpc = free_port(), free_port()
+    p = procs.start(uwbf_cmd("viewer", "--connect", router, "--serve-web", str(web), "--grpc-port", str(grpc)))
+    wait_port(web, 30)
+    wait_port(grpc, 30)
+    with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10) as r:
+        body = r.read()
+    assert r.status == 200 and b"<html" in body.lower()
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(15) == 0
+    assert time.monotonic() - t0 < 5.0  # docker compose down / systemctl stop must not have to kill it
