@@ -56,10 +56,12 @@ LAW_DEFAULTS = {
 }
 # What the tracker must know about the sensor: how the angle is formed (array / planar) and the
 # firmware's moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default).
+# Chosen on the paper-real scenario (measured CH5 model), seeds 1-3: aoa sigma 2/6 deg x accel 0.1/0.3
+# (the device's angle error is mostly slow bias, not the 1.5 deg of white-looking noise it shows at rest).
 TRACKER_DEFAULTS = TrackerParams(
-    accel_psd_m2_s3=0.3,
+    accel_psd_m2_s3=0.1,
     range_sigma_m=0.03,
-    aoa_sigma_rad=math.radians(2.0),
+    aoa_sigma_rad=math.radians(6.0),
     average_n=10,
     aoa_cone_rad=math.radians(60.0),
     aoa_geometry="array",
@@ -68,8 +70,8 @@ TRACKER_DEFAULTS = TrackerParams(
 # Stop-gap until FollowerConfig carries tracker_* fields: the paper's simulation presets pair with the
 # paper's simulated sensor (planar azimuth, white noise, no averaging). Explicit tracker_* fields win.
 PROFILE_BY_PRESET = {
-    "paper-sim": {"aoa_geometry": "planar", "average_n": 1, "aoa_sigma_rad": math.radians(3.0)},
-    "uwbf-sim": {"aoa_geometry": "planar", "average_n": 1, "aoa_sigma_rad": math.radians(3.0)},
+    "paper-sim": {"aoa_geometry": "planar", "average_n": 1, "aoa_sigma_rad": math.radians(3.0), "accel_psd_m2_s3": 0.3},
+    "uwbf-sim": {"aoa_geometry": "planar", "average_n": 1, "aoa_sigma_rad": math.radians(3.0), "accel_psd_m2_s3": 0.3},
 }
 
 
