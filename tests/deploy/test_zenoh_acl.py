@@ -212,3 +212,43 @@ def test_make_credentials_gives_working_unique_passwords(procs, tmp_path):
     zenoh.open(good).close()
     with pytest.raises(zenoh.ZError):
         zenoh.open(client_config("follower", ep, timeout_ms=1500)).close()  # the example password
+
+
+def test_real_services_under_the_drone_rules(procs, tmp_path):
+    """`uwbf follower` with its role's config: alive and healthy for a viewer's `uwbf status`; an operator's
+    `uwbf control hold` reaches it, a viewer's `uwbf control land` does not."""
+    import json as _json
+    import os
+    import subprocess
+
+    from tests.conftest import uwbf_cmd, wait_for
+    from tests.deploy.zenoh_deploy import ZDIR
+
+    drone = start_router(procs, "drone-router", tmp_path)
+
+    def role_config(role: str) -> str:
+        p = tmp_path / f"{role}.json5"
+        p.write_text((ZDIR / "clients" / f"{role}.json5").read_text().replace("tcp/127.0.0.1:7447", drone))
+        return str(p)
+
+    def env(role: str) -> dict:
+        return dict(os.environ, ZENOH_CONFIG=role_config(role))
+
+    log = tmp_path / "follower.log"
+    procs.start(uwbf_cmd("follower"), env={"ZENOH_CONFIG": role_config("follower")}, stderr=open(log, "w"))
+    wait_for(lambda: "started" in log.read_text(), timeout_s=20, what="the follower")
+    status = subprocess.run(uwbf_cmd("status", "--json", "--window", "1.5"), env=env("viewer"), capture_output=True, text=True, timeout=60)
+    report = _json.loads(status.stdout.strip().splitlines()[-1])
+    assert report["vehicles"]["uav1"]["services"] == ["follower"]
+    assert "uwbf/uav1/health/follower" in report["health"]
+    assert "uwbf/uav1/follower/status" in report["keys"]
+    viewer_land = subprocess.run(uwbf_cmd("control", "land", "--source", "viewer"), env=env("viewer"), capture_output=True, text=True, timeout=60)
+    assert viewer_land.returncode == 0  # the put leaves the viewer; the router drops it
+    operator_hold = subprocess.run(uwbf_cmd("control", "hold"), env=env("operator"), capture_output=True, text=True, timeout=60)
+    assert operator_hold.returncode == 0
+    wait_for(lambda: "hold from operator" in log.read_text(), timeout_s=10, what="the operator's hold at the follower")
+    # the follower's own count of control samples: the operator's one only (the viewer's was dropped)
+    status = subprocess.run(uwbf_cmd("status", "--json", "--window", "0.5"), env=env("viewer"), capture_output=True, text=True, timeout=60)
+    health = _json.loads(status.stdout.strip().splitlines()[-1])["health"]["uwbf/uav1/health/follower"]
+    assert health["received"].get("uwbf/uav1/follower/control") == 1, health["received"]
+    assert "land requested" not in log.read_text()
