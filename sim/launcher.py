@@ -230,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
             children.append(Child("sim-world", uwbf_argv(*world_args), log_dir))
             children.append(Child("uwb-driver", uwbf_argv("uwb-driver", *common, "--port", uwb_link, "--firmware", "1.0", "--channel", str(int(sc.sensor.get("channel", 5)))), log_dir))
             children.append(Child("px4-gateway", uwbf_argv("px4-gateway", *common, "--mavlink", f"udpin:127.0.0.1:{mav_port}"), log_dir))
-            children.append(Child("mocap-bridge", uwbf_argv("mocap-bridge", *common, "--qtm-host", "127.0.0.1", "--qtm-port", str(qtm_port), "--publish-vision"), log_dir))
+            children.append(Child("mocap-bridge", uwbf_argv("mocap-bridge", *common, "--qtm-host", "127.0.0.1", "--qtm-port", str(qtm_port), "--publish-vision", "--origin", "fixed"), log_dir))
             children.append(Child("follower", uwbf_argv(*fol_args), log_dir))
         else:
             children.append(Child("follower", uwbf_argv(*fol_args), log_dir))

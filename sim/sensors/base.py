@@ -108,7 +108,13 @@ class UwbSensorBase:
         d = antenna_frame_xyz(antenna_pos_ned, body_q, target_pos_ned, self.antenna_yaw_offset_rad)
         rng_m = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         az, el = azimuth_elevation(d)
-        aoa = baseline_angle(d) if self.aoa_geometry == "3d" else max(-HALF_PI, min(HALF_PI, az))
+        if self.aoa_geometry == "3d":
+            aoa = baseline_angle(d)
+        else:  # the paper's simulated sensor: atan2(dy, dx) - yaw in the world plane, blind to roll and pitch
+            w, x, y, z = (float(c) for c in body_q)
+            yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            bearing = math.atan2(float(target_pos_ned[1]) - float(antenna_pos_ned[1]), float(target_pos_ned[0]) - float(antenna_pos_ned[0]))
+            aoa = max(-HALF_PI, min(HALF_PI, wrap_pi(bearing - yaw - self.antenna_yaw_offset_rad)))
         off = 0.0
         if tag_yaw_rad is not None and (self.orientation_bias_rad_per_rad or self.orientation_sigma_rad_per_rad):
             a, tpos = antenna_pos_ned, target_pos_ned
