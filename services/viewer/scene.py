@@ -126,6 +126,14 @@ class SceneLogger:
         }
         for path, (label, color) in series.items():
             rec.log(path, rr.SeriesLines(names=[label], colors=[color], widths=[1.5]), static=True)
+        # styles once (static): the samples then carry only positions, which keeps logging cheap
+        rec.log(p.drone_truth, rr.Points3D.from_fields(radii=[0.03], colors=[(90, 90, 90)]), static=True)
+        rec.log(p.target_truth, rr.Points3D.from_fields(radii=[0.08], colors=[TARGET_COLOR], labels=["target"]), static=True)
+        rec.log(p.target_estimate, rr.Points3D.from_fields(radii=[0.06], colors=[ESTIMATE_COLOR], labels=["estimate"]), static=True)
+        rec.log(p.uwb_ray, rr.Arrows3D.from_fields(colors=[RAY_COLOR], radii=[0.01]), static=True)
+        rec.log(p.velocity_cmd, rr.Arrows3D.from_fields(colors=[(255, 60, 60)]), static=True)
+        rec.log(p.drone_trail, rr.LineStrips3D.from_fields(colors=[DRONE_COLOR], radii=[0.01]), static=True)
+        rec.log(p.target_trail, rr.LineStrips3D.from_fields(colors=[TARGET_COLOR], radii=[0.01]), static=True)
         return v
 
     # --- entry point -------------------------------------------------------------------------------------
@@ -149,7 +157,7 @@ class SceneLogger:
             if topic == "truth/target":
                 self._target_truth(v, msg)
             else:
-                self.rec.log(v.paths.drone_truth, rr.Points3D([[msg.x_m, msg.y_m, msg.z_m]], radii=[0.03], colors=[(90, 90, 90)]))
+                self.rec.log(v.paths.drone_truth, rr.Points3D([[msg.x_m, msg.y_m, msg.z_m]]))
         elif isinstance(msg, UwbMeasurement):
             self._uwb(v, msg)
         elif isinstance(msg, FollowerStatus):
@@ -179,7 +187,7 @@ class SceneLogger:
         if v.drone_trail_logged_at is None or s.stamp - v.drone_trail_logged_at >= self.trail_period_s or s.stamp < v.drone_trail_logged_at:
             v.drone_trail_logged_at = s.stamp
             if len(v.drone_trail) >= 2:
-                self.rec.log(p.drone_trail, rr.LineStrips3D([list(v.drone_trail)], colors=[DRONE_COLOR], radii=[0.01]))
+                self.rec.log(p.drone_trail, rr.LineStrips3D([list(v.drone_trail)]))
         if s.flight_mode != v.flight_mode or s.armed != v.armed:
             if v.flight_mode is not None:
                 self.rec.log(p.log_vehicle, rr.TextLog(f"flight mode {s.flight_mode}, {'armed' if s.armed else 'disarmed'}, {s.landed_state}", level=rr.TextLogLevel.INFO))
@@ -188,12 +196,12 @@ class SceneLogger:
 
     def _target_truth(self, v: _Vehicle, t: TruthPose) -> None:
         p = v.paths
-        self.rec.log(p.target_truth, rr.Points3D([[t.x_m, t.y_m, t.z_m]], radii=[0.08], colors=[TARGET_COLOR], labels=["target"]))
+        self.rec.log(p.target_truth, rr.Points3D([[t.x_m, t.y_m, t.z_m]]))
         v.target_trail.append((t.x_m, t.y_m, t.z_m))
         if v.target_trail_logged_at is None or t.stamp - v.target_trail_logged_at >= self.trail_period_s or t.stamp < v.target_trail_logged_at:
             v.target_trail_logged_at = t.stamp
             if len(v.target_trail) >= 2:
-                self.rec.log(p.target_trail, rr.LineStrips3D([list(v.target_trail)], colors=[TARGET_COLOR], radii=[0.01]))
+                self.rec.log(p.target_trail, rr.LineStrips3D([list(v.target_trail)]))
         v.target = t
 
     def _uwb(self, v: _Vehicle, m: UwbMeasurement) -> None:
@@ -212,7 +220,7 @@ class SceneLogger:
             dz = max(-m.range_m, min(m.range_m, dz))
             horizontal = math.sqrt(max(m.range_m**2 - dz**2, 0.0))
             vec = [horizontal * math.cos(bearing), horizontal * math.sin(bearing), dz]
-            self.rec.log(p.uwb_ray, rr.Arrows3D(origins=[[s.x_m, s.y_m, s.z_m]], vectors=[vec], colors=[RAY_COLOR], radii=[0.01]))
+            self.rec.log(p.uwb_ray, rr.Arrows3D(origins=[[s.x_m, s.y_m, s.z_m]], vectors=[vec]))
         if m.status != "ok":
             self.rec.log(p.log_vehicle, rr.TextLog(f"UWB block {m.block} status {m.status}", level=rr.TextLogLevel.WARN))
 
@@ -228,13 +236,13 @@ class SceneLogger:
             self.rec.log(p.speed_cmd, rr.Scalars([st.speed_cmd_m_s]))
         if st.target_x_m is not None and st.target_y_m is not None:
             z = v.target.z_m if v.target is not None else 0.0
-            self.rec.log(p.target_estimate, rr.Points3D([[st.target_x_m, st.target_y_m, z]], radii=[0.06], colors=[ESTIMATE_COLOR], labels=["estimate"]))
+            self.rec.log(p.target_estimate, rr.Points3D([[st.target_x_m, st.target_y_m, z]]))
             if v.target is not None:
                 self.rec.log(p.error_x, rr.Scalars([st.target_x_m - v.target.x_m]))
                 self.rec.log(p.error_y, rr.Scalars([st.target_y_m - v.target.y_m]))
         if st.vx_cmd_m_s is not None and st.vy_cmd_m_s is not None and v.state is not None:
             s = v.state
-            self.rec.log(p.velocity_cmd, rr.Arrows3D(origins=[[s.x_m, s.y_m, s.z_m]], vectors=[[st.vx_cmd_m_s, st.vy_cmd_m_s, 0.0]], colors=[(255, 60, 60)]))
+            self.rec.log(p.velocity_cmd, rr.Arrows3D(origins=[[s.x_m, s.y_m, s.z_m]], vectors=[[st.vx_cmd_m_s, st.vy_cmd_m_s, 0.0]]))
         if st.mode != v.follower_mode:
             text = f"follower mode {v.follower_mode or '-'} -> {st.mode}" + (f": {st.reason}" if st.reason else "")
             self.rec.log(p.log_follower, rr.TextLog(text, level=rr.TextLogLevel.INFO))
