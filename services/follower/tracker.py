@@ -314,6 +314,8 @@ class TargetTracker:
         for _ in range(n):
             self._frames.append(frame)
         self._rejected_run = 0
+        self._aoa_miss = 0
+        self._range_only_run = 0
 
     def _shift_noise(self) -> None:
         """A new ranging frame: the oldest per-frame angle noise leaves the window, a fresh one enters."""
@@ -378,9 +380,9 @@ class TargetTracker:
         except np.linalg.LinAlgError:
             return None
         nis = float(y @ Si @ y)
-        self._adapt(y, np.diag(S))
         if not math.isfinite(nis) or nis > gate:
             return -nis if math.isfinite(nis) else None
+        self._adapt(y, np.diag(S))  # accepted samples only: a lost filter must not talk itself into big noise
         K = self.P @ H.T @ Si
         self.x = self.x + K @ y
         ikh = np.eye(self._dim) - K @ H
@@ -492,6 +494,11 @@ class TargetTracker:
             return result
         self._rejected_run = 0
         self._range_only_run = self._range_only_run + 1 if result.kind == "range" else 0
+        if aoa_rad is not None and self._aoa_miss >= pr.reinit_after:
+            # the range fits but the angle has disagreed for a second: the filter is lost on its range ring
+            self._initialize(t, range_m, aoa_rad, frame)
+            self.stats.reinits += 1
+            return UpdateResult("init", aoa_used=True)
         self.stats.updates += 1
         self.stats.last_nis = result.nis
         if result.nis is not None:
