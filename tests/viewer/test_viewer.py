@@ -13,7 +13,9 @@ import pytest
 rr = pytest.importorskip("rerun")
 
 from schemas import FollowerStatus, TruthPose, UwbMeasurement, VehicleCommand, VehicleEvent, VehicleSetpoint, VehicleState  # noqa: E402
-from services.runtime.bus import Bus  # noqa: E402
+import zenoh  # noqa: E402
+
+from schemas.codec import encode, encoding_for  # noqa: E402
 from services.viewer.paths import VehiclePaths  # noqa: E402
 from services.viewer.scene import SceneLogger  # noqa: E402
 from tests.conftest import uwbf_cmd, wait_for  # noqa: E402
@@ -130,14 +132,13 @@ def test_viewer_process_saves_rrd_from_zenoh_stream(procs, router, bus, tmp_path
     # the viewer is up when its liveliness token appears
     wait_for(lambda: alive(bus.session, "uwbf/*/alive/viewer"), timeout_s=20, what="the viewer's liveliness token")
     pubs = {}
-    other = Bus(bus.session, "uav2")
     n = 30
     stream = scripted_stream("uav1", n) + [(k, m) for k, m in scripted_stream("uav2", 10) if "vehicle/state" in k]
     for key, msg in stream:
-        b = bus if "/uav1/" in key else other
-        topic = key.split("/", 2)[2]
-        pub = pubs.get(key) or pubs.setdefault(key, b.publisher(topic))
-        pub.put(msg)
+        # BLOCK, not the services' DROP for telemetry: on a loaded host no sample may be lost on the way in
+        pub = pubs.get(key) or pubs.setdefault(key, bus.session.declare_publisher(
+            key, encoding=zenoh.Encoding(encoding_for(type(msg))), congestion_control=zenoh.CongestionControl.BLOCK))
+        pub.put(encode(msg))
         time.sleep(0.002)
     # a garbage sample must not stop the viewer
     bus.session.put("uwbf/uav1/vehicle/state", b"{not json")
@@ -153,7 +154,8 @@ def test_viewer_process_saves_rrd_from_zenoh_stream(procs, router, bus, tmp_path
     assert rows[p1.log_commands] == 1 and rows[p1.log_events] == 2
     assert rows[VehiclePaths("uav2").drone] == 10
     assert "sim_time" in timelines[p1.drone]
-    other.close()
+    for pub in pubs.values():
+        pub.undeclare()
 
 
 def test_viewer_without_sink_exits_2(procs):
