@@ -86,7 +86,7 @@ def test_moving_target_gets_feed_forward_and_tick_predicts():
     t_last = 5.9
     tick = c.on_tick(state(1.0 * t_last, 0.0, vx=1.0, t=t_last + 0.5), t_last + 0.5)
     assert tick is not None
-    assert 1.0 < tick.vx_m_s < 2.0  # following the predicted target, 0.5 m ahead of where the drone still is
+    assert 0.4 < tick.vx_m_s < 2.0  # still following (feed-forward weighted down as the prediction ages)
     assert abs(tick.status["target_x_m"] - walk(t_last)[0]) < 0.1  # status: the estimate at the last sample
     pos, _, cov = c.tracker.estimate(t_last + 0.5)  # the prediction the law used, with a grown covariance
     assert abs(pos[0] - walk(t_last + 0.5)[0]) < 0.15

@@ -52,7 +52,9 @@ LAW_DEFAULTS = {
     "yaw_deadband_rad": math.radians(3.0),
     "behind_blend_m_s": 0.0,
     "ff_caution": 1.0,
-    "ff_tau_s": 0.0,  # low-pass time constant of the feed-forward, s (0: none)  # feed-forward gain = s^2 / (s^2 + this * velocity variance)  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
+    "ff_tau_s": 0.0,
+    "brake_factor": 2.0,  # the acceleration limit times this when the commanded speed decreases
+    "radial_from_range": 1.0,  # weight of the measured planar range in the radial error (0: tracker only)  # low-pass time constant of the feed-forward, s (0: none)  # feed-forward gain = s^2 / (s^2 + this * velocity variance)  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
 }
 # What the tracker must know about the sensor: how the angle is formed (array / planar) and the
 # firmware's moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default).
@@ -119,8 +121,17 @@ class UwbfController:
         self._t_prev: float | None = None
         self._target_dir: np.ndarray | None = None
         self._v_ff_prev: np.ndarray | None = None
+        self._rho_meas: float | None = None
+        self._rho_stamp: float | None = None
 
     def on_measurement(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> ControlCommand | None:
+        c = self.config
+        dh = (-vehicle.z_m + c.antenna_height_m) - c.tag_height_m  # eq. 3: antenna above the tag, m
+        r = m.range_m
+        if self.tracker.calibration is not None:
+            r = self.tracker.calibration.correct(r, m.aoa_rad)[0]
+        self._rho_meas = math.sqrt(r * r - dh * dh) if r > abs(dh) else None
+        self._rho_stamp = m.stamp
         self.tracker.update(
             m.stamp, m.range_m, m.aoa_rad, (vehicle.x_m, vehicle.y_m, vehicle.z_m), vehicle.yaw_rad, vehicle.roll_rad, vehicle.pitch_rad
         )
@@ -162,6 +173,13 @@ class UwbfController:
                     u_sp = b / nb
         p_sp = p_t + c.following_distance_m * u_sp
         e = p_sp - p_d
+        # the radial part from the measured planar range (relative, immune to jumps of the drone's own
+        # position estimate, e.g. GPS), carried forward by the relative velocity since its stamp
+        w = self.law["radial_from_range"]
+        if w > 0 and self._rho_meas is not None and self._rho_stamp is not None and now - self._rho_stamp <= 0.5:
+            rho = self._rho_meas + float((v_d - v_t) @ u) * max(now - self._rho_stamp, 0.0)
+            radial = float(e @ u)
+            e = e + w * ((c.following_distance_m - rho) - radial) * u
         dt = c.nominal_dt_s if self._t_prev is None else min(max(now - self._t_prev, 0.0), self.law["max_dt_s"])
 
         # a target turning by more than 90 deg: the old integral belongs to the old direction
@@ -185,6 +203,15 @@ class UwbfController:
                 a = dt / (tau + dt) if dt > 0 else 0.0
                 self._v_ff_prev = self._v_ff_prev + a * (v_ff - self._v_ff_prev)
             v_ff = self._v_ff_prev
+        # closer than the following distance: the part of the feed-forward that carries the drone toward the
+        # target fades out (to none at min_distance), so a target that turns or stops is not rammed
+        dist_used = c.following_distance_m - float(e @ u) if dist > 1e-3 else dist
+        if dist_used < c.following_distance_m and c.following_distance_m > c.min_distance_m:
+            toward = -u
+            a_t = float(v_ff @ toward)
+            if a_t > 0:
+                f = min(1.0, (c.following_distance_m - dist_used) / (c.following_distance_m - c.min_distance_m))
+                v_ff = v_ff - f * a_t * toward
         v_pd = c.kp * e + c.kd * (v_ff - v_d)
         v_i = c.ki * self._integral
         v = v_ff + v_pd + v_i
@@ -211,6 +238,8 @@ class UwbfController:
         if self._v_prev is not None and dt > 0:
             dv = v - self._v_prev
             lim = self.law["max_accel_m_s2"] * dt
+            if float(np.hypot(v[0], v[1])) < float(np.hypot(self._v_prev[0], self._v_prev[1])):
+                lim *= self.law["brake_factor"]  # slowing down is allowed harder than speeding up
             n = float(np.hypot(dv[0], dv[1]))
             if n > lim:
                 v = self._v_prev + dv * (lim / n)
