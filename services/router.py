@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 
@@ -30,7 +31,8 @@ def main(argv: list[str] | None = None) -> int:
         log.error("cannot start the router on %s: %s", settings.listen or "tcp/127.0.0.1:7447", exc)
         return 1
     try:
-        log.info("router %s listening on %s", session.zid(), ", ".join(settings.listen) or "tcp/127.0.0.1:7447")
+        where = ", ".join(settings.listen) or (f"the endpoints of {settings.zenoh_config or os.environ.get('ZENOH_CONFIG')}" if (settings.zenoh_config or os.environ.get("ZENOH_CONFIG")) else "tcp/127.0.0.1:7447")
+        log.info("router %s listening on %s", session.zid(), where)
         while not stop.wait(0.2):
             pass
     finally:

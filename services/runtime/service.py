@@ -23,7 +23,7 @@ from services.runtime.bus import Bus, Received
 from services.runtime.clock import Clock, SimClockFollower, WallClock
 from services.runtime.config import CommonSettings, SettingsError
 from services.runtime.logs import get_logger, setup_logging
-from services.runtime.session import open_session
+from services.runtime.session import open_session_retrying
 
 
 class AlreadyRunning(RuntimeError):
@@ -106,10 +106,13 @@ def run_service(name: str, settings: CommonSettings, body: Callable[[ServiceCont
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         try:
-            session = open_session(settings)
+            session = open_session_retrying(settings, stop, log)
         except SettingsError as exc:
             log.error("%s", exc)
             return 2
+        if session is None:  # stopped before a router was reachable
+            log.info("stopped before connecting")
+            return 0
         try:
             token = None
             if claim:

@@ -2,17 +2,22 @@
 
 Embedded default: a client of the router on tcp/127.0.0.1:7447 with multicast scouting off. A config file
 (``--zenoh-config FILE``, else the ZENOH_CONFIG environment variable) replaces the default; ``--connect`` and
-``--listen`` endpoints are applied on top. No session namespace: every key is spelled in full.
+``--listen`` endpoints are applied on top. No session namespace: every key is spelled in full. A client
+whose router is not up yet retries (``open_session_retrying``) until it is, or until the process is stopped.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
+import threading
+import time
 
 import zenoh
 
 from services.runtime.config import DEFAULT_ENDPOINT, CommonSettings
+from services.runtime.logs import RateLimitedLog
 
 
 def zenoh_config(settings: CommonSettings, mode: str | None = None) -> zenoh.Config:
@@ -45,5 +50,30 @@ def zenoh_config(settings: CommonSettings, mode: str | None = None) -> zenoh.Con
 
 
 def open_session(settings: CommonSettings, mode: str | None = None) -> zenoh.Session:
-    """Opens the session (it keeps retrying an endpoint that is not up yet: start order does not matter)."""
+    """Opens the session once; a client whose router is not reachable raises zenoh.ZError at once."""
     return zenoh.open(zenoh_config(settings, mode))
+
+
+def open_session_retrying(
+    settings: CommonSettings,
+    stop: threading.Event,
+    log: logging.Logger,
+    mode: str | None = None,
+    give_up_s: float | None = None,
+) -> zenoh.Session | None:
+    """Opens the session, retrying every 0.5 s while the router is not up yet (start order does not matter).
+
+    Returns None when ``stop`` is set (SIGINT/SIGTERM) or ``give_up_s`` has passed without a router.
+    """
+    warn = RateLimitedLog(log, interval_s=10.0)
+    deadline = None if give_up_s is None else time.monotonic() + give_up_s
+    while True:
+        try:
+            return open_session(settings, mode)
+        except zenoh.ZError as exc:
+            where = ", ".join(settings.connect) or settings.zenoh_config or os.environ.get("ZENOH_CONFIG") or DEFAULT_ENDPOINT
+            warn.warn("connect", "no Zenoh router reachable at %s yet (%s); retrying", where, str(exc).split(" at ")[0])
+        if deadline is not None and time.monotonic() >= deadline:
+            return None
+        if stop.wait(0.5):
+            return None

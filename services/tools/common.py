@@ -13,21 +13,25 @@ import zenoh
 
 from services.runtime.config import CommonSettings, SettingsError
 from services.runtime.logs import get_logger, setup_logging
-from services.runtime.session import open_session
+from services.runtime.session import open_session_retrying
 
 
 @contextlib.contextmanager
-def tool_session(settings: CommonSettings, name: str, wait_connected_s: float = 3.0) -> Iterator[tuple[zenoh.Session, threading.Event]]:
+def tool_session(settings: CommonSettings, name: str, wait_connected_s: float = 3.0, give_up_s: float | None = None) -> Iterator[tuple[zenoh.Session, threading.Event]]:
     """Opens a session, waits until it reaches a router or peer, yields (session, stop event), closes it."""
     setup_logging(settings.log_level)
     log = get_logger(name)
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        session = open_session(settings)
+        session = open_session_retrying(settings, stop, log, give_up_s=give_up_s)
     except SettingsError as exc:
         print(f"uwbf {name}: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
+    if session is None:
+        if not stop.is_set():
+            print(f"uwbf {name}: no Zenoh router reachable at {', '.join(settings.connect) or 'tcp/127.0.0.1:7447'}", file=sys.stderr)
+        raise SystemExit(0 if stop.is_set() else 1)
     try:
         if settings.mode == "client":
             deadline = time.monotonic() + wait_connected_s

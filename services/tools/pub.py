@@ -49,7 +49,7 @@ def publish_one(settings: CommonSettings, key: str, fields: dict, name: str = "p
     if msg_type is None:
         print(f"uwbf {name}: {key!r} is not a key that carries a typed sample (uwbf/<vehicle>/<topic>)", file=sys.stderr)
         return 2
-    with tool_session(settings, name) as (session, stop):
+    with tool_session(settings, name, give_up_s=10.0) as (session, stop):
         if "stamp" not in fields:
             fields = dict(fields, stamp=deployment_now(session, settings, stop))
         try:

@@ -114,3 +114,30 @@ def test_uwbf_help_lists_every_command():
         assert c in r.stdout
     r = subprocess.run(uwbf_cmd("no-such-command"), capture_output=True, text=True, timeout=20)
     assert r.returncode == 2
+
+
+def test_a_service_started_before_its_router_waits_for_it(procs, endpoint):
+    """Start order does not matter: the service retries until the router is up, and SIGTERM still stops it."""
+    import sys
+
+    from tests.conftest import wait_port
+
+    demo = procs.start([sys.executable, *DEMO, "--connect", endpoint])
+    time.sleep(1.5)
+    assert demo.poll() is None, demo.stderr.read()
+    procs.uwbf("router", "--listen", endpoint)
+    wait_port(int(endpoint.rsplit(":", 1)[1]))
+    wait_for(lambda: "demo" in _status(endpoint)["vehicles"].get("uav1", {}).get("services", []), timeout_s=20, what="demo connected")
+    demo.send_signal(signal.SIGTERM)
+    assert demo.wait(5) == 0
+
+
+def test_a_service_stopped_while_waiting_for_its_router_exits_0(procs, endpoint):
+    import sys
+
+    demo = procs.start([sys.executable, *DEMO, "--connect", endpoint])
+    time.sleep(1.0)
+    t0 = time.monotonic()
+    demo.send_signal(signal.SIGTERM)
+    assert demo.wait(5) == 0 and time.monotonic() - t0 < 2.0
+    assert "no Zenoh router reachable" in demo.stderr.read()
