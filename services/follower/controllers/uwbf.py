@@ -46,14 +46,14 @@ from services.follower.tracker import TargetTracker, TrackerParams
 
 # Defaults of the law's own constants (a FollowerConfig field of the same name overrides each).
 LAW_DEFAULTS = {
-    "max_accel_m_s2": 3.0,  # limit on the change of the commanded velocity, m/s^2
+    "max_accel_m_s2": 5.0,  # limit on the change of the commanded velocity, m/s^2
     "integral_limit_m_s": 0.3,  # |Ki * integral| at most this, m/s
     "max_dt_s": 0.5,
     "yaw_deadband_rad": math.radians(3.0),
     "behind_blend_m_s": 0.0,
     "ff_caution": 1.0,
     "ff_tau_s": 0.0,
-    "brake_factor": 2.0,  # the acceleration limit times this when the commanded speed decreases
+    "brake_factor": 3.0,  # the acceleration limit times this when the commanded speed decreases
     "radial_from_range": 1.0,  # weight of the measured planar range in the radial error (0: tracker only)  # low-pass time constant of the feed-forward, s (0: none)  # feed-forward gain = s^2 / (s^2 + this * velocity variance)  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
 }
 # What the tracker must know about the sensor: how the angle is formed (array / planar) and the
