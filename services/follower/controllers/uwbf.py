@@ -6,11 +6,15 @@ Each UWB sample updates the tracker (services.follower.tracker) with the vehicle
 10 Hz tick between samples then commands, from the tracker's prediction at ``now``:
 
 * stand-off point  p_sp = p_t + D u,  u = unit vector from the target to the drone (line of sight);
-* velocity         v = v_sp + Kp e + Ki int(e) + Kd (v_sp - v_drone),  e = p_sp - p_drone, where the
-                   feed-forward v_sp = d(p_sp)/dt = v_t + D du/dt (the target's velocity, weighted by the
-                   tracker's confidence in it, plus the turning of the line of sight);
-* yaw              toward the predicted target (bearing atan2 of p_t - p_drone);
-* limits           |v| <= max_speed_m_s, |dv/dt| <= max_accel, no approach inside min_distance_m.
+* error            e = p_sp - p_drone, its radial part replaced by D - rho, rho the MEASURED planar range
+                   (eq. 3) carried forward by the relative velocity: relative, so a jump of the drone's own
+                   position estimate (GPS) does not look like a range error;
+* velocity         v = v_ff + Kp e + Ki int(e) + Kd (v_ff - v_drone), v_ff = the target's tracked velocity
+                   weighted by the tracker's confidence in it (s^2 / (s^2 + var)); inside the following
+                   distance its component toward the target fades out (none at min_distance_m);
+* yaw              toward the target (bearing of the tracked target from the drone), 3 deg dead band;
+* limits           |v| <= max_speed_m_s, |dv/dt| <= 5 m/s^2 (braking 3x harder), no approach inside
+                   min_distance_m (the core applies its own limits on top).
 
 Why the line of sight and not "behind the target's velocity": on the line of sight the stand-off point
 moves continuously with the target, the drone never has to fly around the target at a turn or a reversal
