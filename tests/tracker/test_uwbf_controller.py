@@ -107,3 +107,16 @@ def test_no_command_before_the_first_angle():
     m = MountedMeasurement(stamp=0.0, block=0, range_m=3.0, aoa_rad=None)
     assert c.on_measurement(m, state(), 0.0) is None
     assert c.on_tick(state(), 0.1) is None
+
+
+def test_jump_of_own_position_estimate_is_not_a_range_error():
+    """The drone's estimate jumps 0.5 m toward the target (GPS) while the UWB still measures 1.5 m: the radial
+    command comes from the measured range, so the drone does not back off by Kp * 0.5."""
+    c = make_controller("uwbf", cfg())
+    tgt = (4.0, 0.0)
+    for k in range(30):
+        t = 0.1 * k
+        c.on_measurement(meas(t, tgt, (2.5, 0.0), 0.0, k), state(2.5, 0.0, t=t), t)
+    t = 3.0
+    cmd = c.on_measurement(meas(t, tgt, (2.5, 0.0), 0.0, 30), state(3.0, 0.0, t=t), t)  # estimate jumped +0.5 m
+    assert abs(cmd.vx_m_s) < 0.25 < c.config.kp * 0.5
