@@ -199,6 +199,7 @@ class TargetTracker:
         self._sigma_w = self.params.aoa_sigma_rad * math.sqrt(n)
         self._aoa_miss = 0  # consecutive samples whose angle failed the gate
         self._range_only_run = 0  # consecutive samples updated on the range alone
+        self.updates_since_init = 0  # accepted samples since the last (re)start
         self.range_scale = 1.0  # adapted variance factors (>= 1)
         self.aoa_scale = 1.0
 
@@ -316,6 +317,7 @@ class TargetTracker:
         self._rejected_run = 0
         self._aoa_miss = 0
         self._range_only_run = 0
+        self.updates_since_init = 1
 
     def _shift_noise(self) -> None:
         """A new ranging frame: the oldest per-frame angle noise leaves the window, a fresh one enters."""
@@ -494,6 +496,7 @@ class TargetTracker:
             return result
         self._rejected_run = 0
         self._range_only_run = self._range_only_run + 1 if result.kind == "range" else 0
+        self.updates_since_init += 1
         if aoa_rad is not None and self._aoa_miss >= pr.reinit_after:
             # the range fits but the angle has disagreed for a second: the filter is lost on its range ring
             self._initialize(t, range_m, aoa_rad, frame)

@@ -57,7 +57,8 @@ LAW_DEFAULTS = {
     "behind_blend_m_s": 0.0,
     "ff_caution": 1.0,
     "ff_tau_s": 0.0,
-    "brake_factor": 3.0,  # the acceleration limit times this when the commanded speed decreases
+    "brake_factor": 3.0,
+    "report_after_updates": 5,  # publish the target estimate from this many samples after a (re)start  # the acceleration limit times this when the commanded speed decreases
     "radial_from_range": 1.0,  # weight of the measured planar range in the radial error (0: tracker only)  # low-pass time constant of the feed-forward, s (0: none)  # feed-forward gain = s^2 / (s^2 + this * velocity variance)  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
 }
 # What the tracker must know about the sensor: how the angle is formed (array / planar) and the
@@ -259,12 +260,14 @@ class UwbfController:
         # heading -> measurement timing -> estimate -> heading)
         if abs(math.remainder(bearing - vehicle.yaw_rad, 2 * math.pi)) < self.law["yaw_deadband_rad"]:
             bearing = vehicle.yaw_rad
+        # the estimate is published once it rests on a few samples (right after a (re)start it rests on one)
+        report = self.tracker.updates_since_init >= self.law["report_after_updates"]
         status = {
             "planar_range_m": dist,
             "range_error_m": dist - c.following_distance_m,
             "theta_rad": bearing,
-            "target_x_m": float(p_rep[0]),
-            "target_y_m": float(p_rep[1]),
+            "target_x_m": float(p_rep[0]) if report else None,
+            "target_y_m": float(p_rep[1]) if report else None,
             "target_cov_m2": (float(cov_rep[0, 0]), float(cov_rep[0, 1]), float(cov_rep[1, 1])),
             "target_vx_m_s": float(v_rep[0]),
             "target_vy_m_s": float(v_rep[1]),
