@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,25 +15,17 @@ from pathlib import Path
 
 import pytest
 
+from services.runtime.ports import free_port, free_udp_port  # noqa: F401  (re-exported for tests)
+from services.runtime.ports import wait_port as _wait_port
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("UWBF_SHARED", REPO.parent / "shared"))
 DATASETS = SHARED / "datasets"
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def wait_port(port: int, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
+    if not _wait_port(port, timeout_s):
+        raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
 
 
 def uwbf_cmd(*args: str) -> list[str]:

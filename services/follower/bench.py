@@ -8,13 +8,13 @@ import json
 import math
 import os
 import signal
-import socket
 import statistics
 import subprocess
 import sys
 import time
 
 from schemas.uwb import UwbMeasurement
+from services.runtime.ports import free_port, wait_port
 from schemas.vehicle import VehicleEvent, VehicleState
 from services.follower.config import load_preset
 from services.follower.core import FollowerCore
@@ -55,20 +55,9 @@ def bench_core(steps: int) -> dict:
     return {"core_step_us": dt / steps * 1e6, "core_steps": steps, "core_mode": core.mode}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port: int, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"no router on port {port}")
+def _require_port(port: int, timeout_s: float = 10.0) -> None:
+    if not wait_port(port, timeout_s):
+        raise TimeoutError(f"no router on port {port}")
 
 
 def bench_latency(samples: int) -> dict:
@@ -77,12 +66,12 @@ def bench_latency(samples: int) -> dict:
     from services.runtime.config import CommonSettings
     from services.runtime.session import open_session
 
-    port = _free_port()
+    port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     cli = [sys.executable, "-m", "services.cli"]
     procs = [subprocess.Popen(cli + ["router", "--listen", ep], stderr=subprocess.DEVNULL, start_new_session=True)]
     try:
-        _wait_port(port)
+        _require_port(port)
         procs.append(subprocess.Popen(cli + ["follower", "--connect", ep, "--auto-start", "--log-level", "warning"],
                                       stderr=subprocess.DEVNULL, start_new_session=True))
         session = open_session(CommonSettings(connect=[ep]))

@@ -10,7 +10,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,14 +19,9 @@ import numpy as np
 
 from schemas import UwbMeasurement
 from services.runtime.bus import Bus
+from services.runtime.ports import free_port
 from services.runtime.config import CommonSettings
 from services.runtime.session import open_session
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def serve(endpoint: str) -> int:
@@ -56,7 +50,7 @@ def _wait_connected(session, timeout_s=5.0):
 
 
 def run(n_rtt: int, n_burst: int) -> dict:
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     py = sys.executable
     router = subprocess.Popen([py, "-m", "services.cli", "router", "--listen", endpoint, "--log-level", "warning"], start_new_session=True)
     echo = subprocess.Popen([py, "-m", "services.tools.bench_bus", "--serve", endpoint], stdout=subprocess.PIPE, text=True, start_new_session=True)

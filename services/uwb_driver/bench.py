@@ -11,7 +11,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -21,6 +20,7 @@ import time
 import numpy as np
 
 from schemas.uwb import UwbMeasurement
+from services.runtime.ports import free_port, wait_port
 from services.uwb_driver.parser import ReportParser
 
 
@@ -48,20 +48,9 @@ def parser_throughput(generation: str, n: int, chunk: int = 4096) -> dict:
     return {"generation": generation, "reports": n, "lines": p.stats.lines, "seconds": dt, "lines_per_s": p.stats.lines / dt, "reports_per_s": n / dt}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port: int, timeout_s: float = 10) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"router on {port} did not come up")
+def _require_port(port: int, timeout_s: float = 10) -> None:
+    if not wait_port(port, timeout_s):
+        raise TimeoutError(f"router on {port} did not come up")
 
 
 def latency(samples: int, rate_hz: float, generation: str = "1.0") -> dict:
@@ -70,7 +59,7 @@ def latency(samples: int, rate_hz: float, generation: str = "1.0") -> dict:
     from services.runtime.session import open_session
     from sim.devices.qorvo import QorvoEmulator
 
-    port = _free_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     cli = [sys.executable, "-m", "services.cli"]
     procs: list[subprocess.Popen] = []
@@ -80,7 +69,7 @@ def latency(samples: int, rate_hz: float, generation: str = "1.0") -> dict:
     session = None
     try:
         procs.append(subprocess.Popen([*cli, "router", "--listen", endpoint], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
-        _wait_port(port)
+        _require_port(port)
         procs.append(
             subprocess.Popen([*cli, "uwb-driver", "--port", link, "--connect", endpoint, "--firmware", generation, "--log-level", "warning"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
         )
