@@ -65,6 +65,8 @@ class TrackerParams:
     reinit_after: int = 10  # consecutive rejected samples before a restart
     maneuver_pos_sigma_m: float = 0.3  # after 2 rejected samples in a row: position covariance bumped by this^2
     maneuver_vel_sigma_m_s: float = 1.0  # ... and velocity by this^2, then the sample is tried again
+    maneuver_nis: float | None = None  # an accepted joint NIS above this also widens the covariance (soft
+    # manoeuvre detection: the next sample pulls harder); None: off
     cone_recover_after: int = 5  # after this many range-only samples in a row an out-of-cone angle is used again,
     cone_sigma_rad: float = math.radians(25.0)  # with this sigma (its sign still tells the side: heading recovery)
     adapt_rate: float = 0.03  # noise adaptation: EWMA rate of the normalized innovation (0: off)
@@ -476,6 +478,13 @@ class TargetTracker:
             if nis is not None and nis >= 0:
                 result = UpdateResult("joint", nis, True)
                 self._aoa_miss = 0
+                if pr.maneuver_nis is not None and nis > pr.maneuver_nis:
+                    k = min(1.0, (nis - pr.maneuver_nis) / pr.maneuver_nis)
+                    self.P[0, 0] += k * pr.maneuver_pos_sigma_m**2
+                    self.P[1, 1] += k * pr.maneuver_pos_sigma_m**2
+                    self.P[2, 2] += k * pr.maneuver_vel_sigma_m_s**2
+                    self.P[3, 3] += k * pr.maneuver_vel_sigma_m_s**2
+                    self.stats.maneuvers += 1
             else:
                 self._aoa_miss += 1
         if nis is None or nis < 0:

@@ -167,3 +167,20 @@ def test_noise_adapts_to_a_noisier_sensor():
     run_static(tr, (3.0, 0.0), (0.0, 0.0, -1.0), 0.0, 300, rng, sigma_r=0.10, sigma_a=math.radians(10.0))
     assert tr.aoa_scale > 4.0 and tr.range_scale > 3.0  # 10 deg vs 2, 10 cm vs 3: variance x 25 and x 11
     assert tr.stats.rejected < 10
+
+
+def test_soft_manoeuvre_detection_widens_after_a_surprising_but_accepted_sample():
+    """A sample 2.7 sigma off (NIS about 7: accepted, under the 13.8 gate) leaves the covariance wider with
+    soft manoeuvre detection (maneuver_nis 6) than without, so the next samples pull harder."""
+    covs = {}
+    for mn in (None, 6.0):
+        rng = np.random.default_rng(11)
+        tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, accel_psd_m2_s3=0.05, maneuver_nis=mn))
+        t = run_static(tr, (3.0, 0.0), (0.0, 0.0, -1.0), 0.0, 40, rng, sigma_r=0.0, sigma_a=0.0)
+        pos, _, cov = tr.estimate(t)
+        s_a = math.sqrt(tr.params.aoa_sigma_rad**2 + cov[1, 1] / 9.0)  # innovation sigma of the angle, rad
+        a = array_reading((3.0, 0.0, 0.0), (0.0, 0.0, -1.0), 0.0) + 2.7 * s_a
+        res = tr.update(t, math.hypot(3.0, 1.0), a, (0.0, 0.0, -1.0), 0.0)
+        assert res.kind == "joint" and 6.0 < res.nis < 13.8
+        covs[mn] = np.trace(tr.estimate(t)[2][:2, :2])
+    assert covs[6.0] > 2.0 * covs[None]

@@ -73,6 +73,7 @@ TRACKER_DEFAULTS = TrackerParams(
     aoa_cone_rad=math.radians(60.0),
     aoa_geometry="array",
     max_speed_m_s=3.0,  # a walking person or a ground robot: faster estimates are a diverging filter
+    maneuver_nis=6.0,  # soft manoeuvre detection (chosen on paper-sim seeds 1-10: worst axis 0.23 -> 0.15 m)
 )
 # Stop-gap until FollowerConfig carries tracker_* fields: the paper's simulation presets pair with the
 # paper's simulated sensor (planar azimuth, white noise, no averaging). Explicit tracker_* fields win.
