@@ -12,7 +12,12 @@ from services.follower.controllers.paper import wrap_pi
 
 
 def _finite(*values: float | None) -> bool:
-    return all(v is None or (isinstance(v, (int, float)) and math.isfinite(v)) for v in values)
+    """Every value is None or a finite int / float (a plain loop: this runs on every sample)."""
+    isfinite = math.isfinite
+    for v in values:
+        if v is not None and not (isinstance(v, (int, float)) and isfinite(v)):
+            return False
+    return True
 
 
 def mount_aoa_rad(aoa_antenna_rad: float, aoa_sign: int, antenna_yaw_offset_rad: float) -> float:
@@ -53,7 +58,7 @@ def vehicle_problem(msg: VehicleState, now: float, max_future_s: float) -> str |
         return "non-finite value"
     if abs(msg.yaw_rad) > math.pi + 1e-6:
         return f"|yaw| {abs(msg.yaw_rad):.3f} rad > pi"
-    if max(abs(msg.x_m), abs(msg.y_m), abs(msg.z_m)) > 1e5:
+    if abs(msg.x_m) > 1e5 or abs(msg.y_m) > 1e5 or abs(msg.z_m) > 1e5:
         return "position beyond 100 km of the origin"
     if msg.stamp > now + max_future_s:
         return f"stamp {msg.stamp:.3f} s is {msg.stamp - now:.3f} s in the future"
