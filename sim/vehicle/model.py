@@ -154,6 +154,10 @@ class VehicleModel:
         self._t = 0.0
         self._events: list[VehicleEvent] = []
         self._shown_mode = self.mode
+        self._att: tuple | None = None  # (roll, pitch, q) of the current truth, computed when first read
+        self._tilt_deg: float | None = None  # MPC_TILTMAX_AIR the cached acceleration limit was computed for
+        self._amax_cmd = 0.0
+        self._walk_key: tuple | None = None  # (EKF2_EV_CTRL, EKF2_HGT_REF) the walk axes were computed for
 
     # ------------------------------------------------------------------ read-only state
     @property
@@ -211,6 +215,23 @@ class VehicleModel:
     def roll_pitch_rad(self) -> tuple[float, float]:
         """Roll and pitch (rad, FRD) that point the thrust along the horizontal force it makes: the vehicle's
         acceleration plus the airframe's drag relative to the air (airframe_drag_per_s), in the yaw frame."""
+        att = self._att if self._att is not None else self._attitude()
+        return att[0], att[1]
+
+    @property
+    def q(self) -> tuple[float, float, float, float]:
+        """Attitude quaternion (w, x, y, z), body FRD -> NED."""
+        att = self._att if self._att is not None else self._attitude()
+        return att[2]
+
+    def _attitude(self) -> tuple[float, float, tuple[float, float, float, float]]:
+        """(roll, pitch, q) of the present truth, kept until the state changes (a step or a command)."""
+        roll, pitch = self._roll_pitch()
+        att = self._att = (roll, pitch, quat_from_euler(roll, pitch, self._yaw))
+        return att
+
+    def _roll_pitch(self) -> tuple[float, float]:
+        """roll_pitch_rad, computed (see there)."""
         if self._phase != _AIR:
             return 0.0, 0.0
         c1 = self.vehicle_params.airframe_drag_per_s
@@ -222,12 +243,6 @@ class VehicleModel:
         pitch = -math.atan2(af, G_M_S2)
         roll = math.atan2(ar, math.hypot(af, G_M_S2))
         return roll, pitch
-
-    @property
-    def q(self) -> tuple[float, float, float, float]:
-        """Attitude quaternion (w, x, y, z), body FRD -> NED."""
-        roll, pitch = self.roll_pitch_rad
-        return quat_from_euler(roll, pitch, self._yaw)
 
     @property
     def battery_remaining_frac(self) -> float:
@@ -267,7 +282,8 @@ class VehicleModel:
     def state_estimate(self, t: float) -> VehicleState:
         """What PX4 would publish at ``t``: the estimate of the chosen grade and the commander's status."""
         p = self.vehicle_params
-        roll, pitch = self.roll_pitch_rad
+        att = self._att if self._att is not None else self._attitude()
+        roll, pitch = att[0], att[1]
         n = self._normals(7)
         walk = self._walk_axes()
         if any(walk):
@@ -283,14 +299,16 @@ class VehicleModel:
         vy = self._vy + (br[1] + sgv * n[4] if walk[1] else sv * n[4])
         vz = self._vz + (br[2] + sgv * n[5] if walk[2] else sv * n[5])
         yaw = wrap_pi(self._yaw + (b[3] + 0.002 * n[6] if walk[3] else sy * n[6]))
+        batt = self.battery_remaining_frac
+        # x .. vz are Python floats already (the truth, the bias and the noise all are)
         return VehicleState(
             stamp=max(0.0, float(t)),
-            x_m=float(x),
-            y_m=float(y),
-            z_m=float(z),
-            vx_m_s=float(vx),
-            vy_m_s=float(vy),
-            vz_m_s=float(vz),
+            x_m=x,
+            y_m=y,
+            z_m=z,
+            vx_m_s=vx,
+            vy_m_s=vy,
+            vz_m_s=vz,
             q=quat_from_euler(roll, pitch, yaw),
             roll_rad=roll,
             pitch_rad=pitch,
@@ -298,8 +316,8 @@ class VehicleModel:
             armed=self.armed,
             flight_mode=self._nav,
             landed_state=self.landed_state,  # type: ignore[arg-type]
-            battery_remaining_frac=self.battery_remaining_frac,
-            battery_voltage_v=self.battery_voltage_v,
+            battery_remaining_frac=batt,
+            battery_voltage_v=p.battery_empty_v + (p.battery_full_v - p.battery_empty_v) * batt,
             position_valid=True,
             link_ok=True,
         )
@@ -353,6 +371,7 @@ class VehicleModel:
             out = self._cmd_hold(t)
         else:
             out = CommandOutcome("unsupported", f"unknown action {action!r}", [ACK_UNSUPPORTED])
+        self._att = None  # a command may disarm or reset the loops
         self._check_mode(t)
         return out
 
@@ -465,6 +484,7 @@ class VehicleModel:
         self._hold = (x, y, z, yaw)
 
     def _reset_loops(self) -> None:
+        self._att = None
         self._ix = self._iy = 0.0
         self._af = self._ar = 0.0
         self._ax = self._ay = 0.0
@@ -564,6 +584,7 @@ class VehicleModel:
         elif ph == _CONTACT:
             self._step_contact(tn, dt)
         self._t = tn
+        self._att = None  # the attitude is recomputed when next read
 
     def _pop_due(self, tn: float) -> None:
         q = self._q_xy
@@ -648,8 +669,11 @@ class VehicleModel:
         if self._gps:
             return (True, True, True, True)
         px = self.params
-        ev = int(px.get("EKF2_EV_CTRL", 15))
-        hgt = int(px.get("EKF2_HGT_REF", 3))
+        key = (px.get("EKF2_EV_CTRL", 15), px.get("EKF2_HGT_REF", 3))
+        if key == self._walk_key:
+            return self._walk_last  # the parameters are live, but rarely change
+        self._walk_key = key
+        ev, hgt = int(key[0]), int(key[1])
         w = (not ev & 1, not ev & 1, not (ev & 2 and hgt == 3), not ev & 8)
         if w != self._walk_last:
             # an axis that vision now covers is reset onto it (EKF reset)
@@ -759,6 +783,15 @@ class VehicleModel:
         # AUTO.LOITER, AUTO.RTL
         return self.vehicle_params.z_p_per_s * (self._hold[2] - z_est)
 
+    def _accel_limit(self, tilt_max_deg: float) -> float:
+        """The horizontal acceleration command limit (m/s^2): the tilt limit MPC_TILTMAX_AIR (deg) or
+        max_horizontal_accel_m_s2, whichever is lower, over accel_gain; cached per tilt value."""
+        if tilt_max_deg != self._tilt_deg:
+            p = self.vehicle_params
+            self._amax_cmd = min(p.max_horizontal_accel_m_s2, G_M_S2 * math.tan(math.radians(float(tilt_max_deg)))) / p.accel_gain
+            self._tilt_deg = tilt_max_deg
+        return self._amax_cmd
+
     def _step_air(self, tn: float, dt: float) -> None:
         p = self.vehicle_params
         px = self.params
@@ -822,7 +855,7 @@ class VehicleModel:
         else:
             asx = asy = 0.0
         # limits on the achieved acceleration (accel_gain x the command): tilt and acceleration
-        amax = min(p.max_horizontal_accel_m_s2, G_M_S2 * math.tan(math.radians(float(px["MPC_TILTMAX_AIR"])))) / p.accel_gain
+        amax = self._accel_limit(px["MPC_TILTMAX_AIR"])
         an = math.hypot(asx, asy)
         if an > amax:
             asx, asy = asx * amax / an, asy * amax / an
