@@ -43,6 +43,11 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     antenna_yaw_offset_rad: Annotated[float, _m("yaw of the antenna face relative to body x (FRD), rad, + clockwise", ge=-math.pi, le=math.pi)] = 0.0
     tag: Annotated[str, _m("tag (responder) address to follow; null: any tag", max_length=32)] | None = "0x0001"
     calibration_file: Annotated[str | None, _m("UWB calibration JSON written by `uwbf uwb characterize` (range bias and AoA correction); null: none")] = None
+    # --- what the target tracker (uwbf controller) must know about the sensor ---------------------------------
+    tracker_aoa_geometry: Annotated[Literal["array", "planar"], _m("how the AoA is formed: array = two-antenna baseline asin(cos(el) sin(az)) (real device); planar = horizontal azimuth atan2(dy, dx) - yaw (the paper's simulated sensor); null: array")] | None = None
+    tracker_average_n: Annotated[int, _m("samples in the firmware's AoA moving average (PAVRG; 1: raw angles); null: 10 (the kit's default)", ge=1, le=64)] | None = None
+    tracker_aoa_sigma_deg: Annotated[float, _m("std of the device's (averaged) AoA output the tracker assumes, deg; null: 6 (real device)", gt=0.0, le=45.0)] | None = None
+    tracker_accel_psd_m2_s3: Annotated[float, _m("white-acceleration spectral density of the target motion model, m^2/s^3; null: 0.1", gt=0.0, le=100.0)] | None = None
     # --- safety ---------------------------------------------------------------------------------------------
     max_speed_m_s: Annotated[float, _m("maximum commanded horizontal speed, m/s (direction kept)", gt=0.0, le=20.0)] = 3.0
     max_yaw_rate_rad_s: Annotated[float, _m("maximum rate of change of the yaw setpoint, rad/s (below PX4 MC_YAWRATE_MAX 200 deg/s)", gt=0.0, le=20.0)] = 3.0

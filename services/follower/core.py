@@ -21,6 +21,7 @@ from services.follower.safety import (
     clamp_speed,
     clamp_to_circle,
     geofence_violation,
+    limit_closing,
     limit_yaw_step,
     push_out_of_bubble,
     remove_approach,
@@ -31,6 +32,10 @@ MODES = ("idle", "arming", "takeoff", "follow", "hover", "landing", "done", "pil
 _COMMANDING = ("arming", "takeoff", "follow", "hover", "hold")
 _FAILURES = ("temporarily_rejected", "denied", "unsupported", "failed", "timeout", "cancelled")
 _YAW_DT_CAP_S = 0.2  # the yaw-rate limit never allows more than this much time's worth of turn per emission
+# the bubble on the MEASURED planar range: closing speed at most what can still stop before min_distance_m
+BUBBLE_BRAKE_M_S2 = 2.0  # braking assumed for the stop, m/s^2 (a multicopter at a few degrees of tilt)
+BUBBLE_REACTION_S = 0.4  # setpoint -> tilt -> deceleration delay assumed, s
+_RATE_WINDOW_S = 0.45  # measured planar ranges within this of the latest give the range rate (least squares)
 # FollowerStatus fields a controller may fill
 _CTRL_FIELDS = (
     "planar_range_m", "range_error_m", "aoa_rad", "theta_rad", "target_x_m", "target_y_m", "target_cov_m2",
@@ -111,6 +116,7 @@ class FollowerCore:
         self._last_sp: VehicleSetpoint | None = None
         self._ctrl_status: dict[str, Any] = {}
         self._fc_said: tuple[float, str] | None = None  # (now, text) of the latest failsafe / warning
+        self._rho_hist: list[tuple[float, float]] = []  # (stamp s, measured planar range m) of recent samples
         self._out = FollowerOutput()
 
     # --- inputs ---------------------------------------------------------------------------------------------
@@ -132,6 +138,7 @@ class FollowerCore:
             self.error_blocks += 1
             return self._out
         self._meas_stamp = m.stamp
+        self._record_range(m)
         if now - m.stamp > self.config.hover_after_s:
             return self._out  # already stale on arrival
         self._check_resume(now)
@@ -267,6 +274,33 @@ class FollowerCore:
             self._emit(now)
         self._out.status = self._status(now)
         return self._out
+
+    def _record_range(self, m) -> None:
+        """The measured planar range (eq. 3 with the vehicle's height), kept for the bubble."""
+        v, c = self.vehicle, self.config
+        if v is None:
+            return
+        dh = (-v.z_m + c.antenna_height_m) - c.tag_height_m
+        rho = math.sqrt(m.range_m * m.range_m - dh * dh) if m.range_m > abs(dh) else 0.0
+        h = [p for p in self._rho_hist if m.stamp - p[0] <= _RATE_WINDOW_S]
+        h.append((m.stamp, rho))
+        self._rho_hist = h
+
+    def measured_range(self, now: float) -> tuple[float, float] | None:
+        """(planar range m, range rate m/s) from the latest valid UWB samples, the range carried to ``now``
+        by the rate when it shrinks; None without a sample fresher than hover_after_s."""
+        h = self._rho_hist
+        if not h or now - h[-1][0] > self.config.hover_after_s:
+            return None
+        rate = 0.0
+        if len(h) >= 3:
+            t0 = sum(p[0] for p in h) / len(h)
+            r0 = sum(p[1] for p in h) / len(h)
+            stt = sum((p[0] - t0) ** 2 for p in h)
+            if stt > 1e-6:
+                rate = sum((p[0] - t0) * (p[1] - r0) for p in h) / stt
+        rho = h[-1][1] + min(rate, 0.0) * max(now - h[-1][0], 0.0)
+        return max(rho, 0.0), rate
 
     # --- queries --------------------------------------------------------------------------------------------
     def measurement_age_s(self, now: float) -> float | None:
@@ -520,6 +554,13 @@ class FollowerCore:
         if vx is not None:
             if bearing is not None and _float_ok(rho) and rho < c.min_distance_m:
                 vx, vy = remove_approach(vx, vy, bearing)
+            meas = self.measured_range(now)
+            if meas is not None and bearing is not None:
+                # whatever the law says: the closing speed on the MEASURED range, target motion included
+                rho_m, rate = meas
+                v_drone_toward = v.vx_m_s * math.cos(bearing) + v.vy_m_s * math.sin(bearing)
+                target_toward = -(rate + v_drone_toward)
+                vx, vy = limit_closing(vx, vy, bearing, rho_m, target_toward, c.min_distance_m, BUBBLE_BRAKE_M_S2, BUBBLE_REACTION_S)
             vx, vy = clamp_speed(vx, vy, c.max_speed_m_s)
         if x is not None:
             if _float_ok(tx) and _float_ok(ty):

@@ -69,3 +69,30 @@ def geofence_violation(x_m: float, y_m: float, z_m: float, center_xy_m: tuple[fl
     if floor_m is not None and height < floor_m:
         return f"geofence: height {height:.2f} m < floor {floor_m:g} m"
     return None
+
+
+def closing_speed_limit_m_s(gap_m: float, brake_m_s2: float, reaction_s: float) -> float:
+    """The largest closing speed (m/s, + = the planar range shrinks) from which the drone can still stop
+    before the bubble: ``gap_m`` = measured planar range - min_distance_m. Braking at ``brake_m_s2`` after
+    ``reaction_s`` of delay; inside the bubble (gap < 0) a negative limit: move apart at -gap / reaction_s."""
+    if gap_m < 0.0:
+        return gap_m / max(reaction_s, 1e-3)
+    ar = brake_m_s2 * reaction_s
+    return -ar + math.sqrt(ar * ar + 2.0 * brake_m_s2 * gap_m)
+
+
+def limit_closing(
+    vx_m_s: float, vy_m_s: float, bearing_rad: float, range_m: float, target_toward_m_s: float,
+    min_distance_m: float, brake_m_s2: float, reaction_s: float,
+) -> tuple[float, float]:
+    """The commanded velocity with its component toward the target (NED ``bearing_rad``) cut so that the
+    closing speed (drone toward the target + the target's own ``target_toward_m_s`` toward the drone, m/s)
+    stays within closing_speed_limit_m_s of the measured planar ``range_m``. A target walking into the
+    drone makes it back away; inside the bubble it always backs away."""
+    ux, uy = math.cos(bearing_rad), math.sin(bearing_rad)
+    allowed = closing_speed_limit_m_s(range_m - min_distance_m, brake_m_s2, reaction_s) - target_toward_m_s
+    toward = vx_m_s * ux + vy_m_s * uy
+    if toward <= allowed:
+        return vx_m_s, vy_m_s
+    cut = toward - allowed
+    return vx_m_s - cut * ux, vy_m_s - cut * uy

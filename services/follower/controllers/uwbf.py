@@ -5,7 +5,11 @@ World = local NED, body FRD, rad, m, m/s. Pure (no I/O, no clock: ``now`` is an 
 Each UWB sample updates the tracker (services.follower.tracker) with the vehicle's pose; each sample and each
 10 Hz tick between samples then commands, from the tracker's prediction at ``now``:
 
-* stand-off point  p_sp = p_t + D u,  u = unit vector from the target to the drone (line of sight);
+* stand-off point  p_sp = p_t + D u,  u = unit vector from the target to the drone (line of sight),
+                   blended toward "behind the target's velocity" as the target walks (full at 2 m/s), only
+                   while the drone is already on the back half: a drone that drifted to the side of the
+                   path (a GPS estimate jump) is pulled back behind, so a turn toward that side does not
+                   walk the target into it (paper-sim-gps seed 105 came within 0.03 m without it);
 * error            e = p_sp - p_drone, its radial part replaced by D - rho, rho the MEASURED planar range
                    (eq. 3) carried forward by the relative velocity: relative, so a jump of the drone's own
                    position estimate (GPS) does not look like a range error;
@@ -29,9 +33,9 @@ Loss of measurements: between samples the tracker predicts (covariance grows) an
 following the prediction; the core hovers after ``hover_after_s`` and lands after ``land_after_s`` (the
 uwbf presets give a longer predict phase: 1.5 s, then hover, land at 4 s).
 
-Tracker settings: TRACKER_DEFAULTS (the real device: array angle, PAVRG 10), then the sensor profile
-of the paper's simulation presets (PROFILE_BY_PRESET: planar angle, white noise), then the FollowerConfig
-fields named ``tracker_<TrackerParams field>`` when the config has them; tag and antenna heights, and
+Tracker settings: TRACKER_DEFAULTS (the real device: array angle, PAVRG 10), then the FollowerConfig
+fields ``tracker_aoa_geometry``, ``tracker_average_n``, ``tracker_aoa_sigma_deg``, ``tracker_accel_psd_m2_s3``
+(the simulation scenarios set planar / 1 to match their sensor); tag and antenna heights, and
 ``calibration_file``, always come from the config. The tracker must match the sensor: a moving-average
 sensor read as white makes the heading loop unstable (the lagged angle follows the drone's own yaw).
 """
@@ -52,14 +56,14 @@ from services.follower.tracker import TargetTracker, TrackerParams
 LAW_DEFAULTS = {
     "max_accel_m_s2": 5.0,  # limit on the change of the commanded velocity, m/s^2
     "integral_limit_m_s": 0.3,  # |Ki * integral| at most this, m/s
-    "max_dt_s": 0.5,
-    "yaw_deadband_rad": math.radians(3.0),
-    "behind_blend_m_s": 0.0,
-    "ff_caution": 1.0,
-    "ff_tau_s": 0.0,
-    "brake_factor": 3.0,
-    "report_after_updates": 5,  # publish the target estimate from this many samples after a (re)start  # the acceleration limit times this when the commanded speed decreases
-    "radial_from_range": 1.0,  # weight of the measured planar range in the radial error (0: tracker only)  # low-pass time constant of the feed-forward, s (0: none)  # feed-forward gain = s^2 / (s^2 + this * velocity variance)  # heading errors below this are not corrected  # longer gaps between commands are treated as this (s) for the limits
+    "max_dt_s": 0.5,  # longer gaps between commands are treated as this (s) for the limits
+    "yaw_deadband_rad": math.radians(3.0),  # heading errors below this are not corrected
+    "behind_blend_m_s": 2.0,  # target speed of the full blend behind its velocity, m/s (0: line of sight only)
+    "ff_caution": 1.0,  # feed-forward gain = s^2 / (s^2 + this * velocity variance)
+    "ff_tau_s": 0.0,  # low-pass time constant of the feed-forward, s (0: none)
+    "brake_factor": 3.0,  # the acceleration limit times this when the commanded speed decreases
+    "report_after_updates": 5,  # publish the target estimate from this many samples after a (re)start
+    "radial_from_range": 1.0,  # weight of the measured planar range in the radial error (0: tracker only)
 }
 # What the tracker must know about the sensor: how the angle is formed (array / planar) and the
 # firmware's moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default).
@@ -75,21 +79,13 @@ TRACKER_DEFAULTS = TrackerParams(
     max_speed_m_s=3.0,  # a walking person or a ground robot: faster estimates are a diverging filter
     maneuver_nis=6.0,  # soft manoeuvre detection (chosen on paper-sim seeds 1-10: worst axis 0.23 -> 0.15 m)
 )
-# Stop-gap until FollowerConfig carries tracker_* fields: the paper's simulation presets pair with the
-# paper's simulated sensor (planar azimuth, white noise, no averaging). Explicit tracker_* fields win.
-PROFILE_BY_PRESET = {
-    "paper-sim": {"aoa_geometry": "planar", "average_n": 1, "aoa_sigma_rad": math.radians(3.0), "accel_psd_m2_s3": 0.3},
-    "uwbf-sim": {"aoa_geometry": "planar", "average_n": 1, "aoa_sigma_rad": math.radians(3.0), "accel_psd_m2_s3": 0.3},
-}
 
 
 def _tracker_params(config: FollowerConfig) -> TrackerParams:
-    """Tracker settings: defaults < the preset's sensor profile < FollowerConfig.tracker_* fields; the
-    heights always from the config (ground at the take-off point)."""
+    """Tracker settings: TRACKER_DEFAULTS < the FollowerConfig.tracker_* fields (the sensor: angle geometry,
+    moving average, angle sigma, motion-model noise); the heights always from the config (ground at the
+    take-off point)."""
     over = {}
-    for prefix, prof in PROFILE_BY_PRESET.items():  # by name prefix, so tuned copies ("uwbf-sim-tuned") keep it
-        if config.name == prefix or config.name.startswith(prefix + "-"):
-            over = dict(prof)
     for f in fields(TrackerParams):
         v = getattr(config, "tracker_" + f.name, None)
         if v is not None:
