@@ -169,7 +169,10 @@ async def _bridge(ctx: ServiceContext) -> None:
                         await asyncio.wait_for(conn.stream_frames_stop(), 1.0)
                     except Exception:
                         pass
-                conn.disconnect()
+                try:  # the transport may have closed meanwhile (qtm-rt then has none to close)
+                    conn.disconnect()
+                except (AttributeError, OSError):
+                    pass
         if ctx.stop.is_set():
             break
         ctx.log.warning("QTM connection lost; reconnecting")
