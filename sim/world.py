@@ -47,6 +47,29 @@ def quat_rotate(q, v: np.ndarray) -> np.ndarray:
     )
 
 
+def quat_rotate_xyz(q, vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+    """``quat_rotate`` in plain floats (the world's hot path)."""
+    w, x, y, z = q
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx)
+
+
+def _pose_floats_of(target):
+    """The target's pose as plain floats ((x, y, z) m, (vx, vy, vz) m/s, yaw rad), NED: its own
+    ``pose_floats`` if it has one, else its numpy ``pose`` converted."""
+    fn = getattr(target, "pose_floats", None)
+    if fn is not None:
+        return fn
+
+    def pose_floats(t: float):
+        pos, vel, yaw = target.pose(t)
+        return tuple(pos.tolist()), tuple(vel.tolist()), float(yaw)
+
+    return pose_floats
+
+
 def yaw_quat(yaw_rad: float) -> tuple[float, float, float, float]:
     return (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
 
@@ -118,6 +141,7 @@ class World:
         self.vehicle = VehicleModel(_vehicle_params(scenario.vehicle), rv)
         self.target = build_target(target_cfg, rt)
         self.sensor = build_uwb_sensor(sensor_cfg, rs)
+        self._pose_floats = _pose_floats_of(self.target)
         self._pose_t: float | None = None
         self._pose = None
         self.n = 0  # steps taken
@@ -169,29 +193,33 @@ class World:
         return out
 
     def _target_pose(self, t: float):
-        """The target's pose at ``t``, computed once per time (truth and the UWB block share it)."""
+        """The target's pose at ``t`` in plain floats ((x, y, z) m, (vx, vy, vz) m/s, yaw rad; NED), computed
+        once per time (truth and the UWB block share it)."""
         if self._pose_t != t:
-            self._pose = self.target.pose(t)
+            self._pose = self._pose_floats(t)
             self._pose_t = t
         return self._pose
 
     def target_truth(self, t: float) -> TruthPose:
-        pos, vel, yaw = self._target_pose(t)
-        x, y, z = pos.tolist()
-        vx, vy, vz = vel.tolist()
-        yaw = float(yaw)
+        (x, y, z), (vx, vy, vz), yaw = self._target_pose(t)
         h = 0.5 * yaw
         return TruthPose(stamp=t, x_m=x, y_m=y, z_m=z, q=(math.cos(h), 0.0, 0.0, math.sin(h)), yaw_rad=yaw,
                          vx_m_s=vx, vy_m_s=vy, vz_m_s=vz, body="target")
 
     def antenna_position(self) -> np.ndarray:
         """The antenna's true position, NED (m): the drone raised by the antenna height along body -z."""
-        p = np.asarray(self.vehicle.position_ned, float)
+        return np.array(self._antenna_xyz())
+
+    def _antenna_xyz(self) -> tuple[float, float, float]:
+        """``antenna_position`` in plain floats."""
+        veh = self.vehicle
+        x, y, z = veh.position_xyz
         if self.antenna_height_m == 0.0:
-            return p
-        return p + quat_rotate(self.vehicle.q, (0.0, 0.0, -self.antenna_height_m))
+            return x, y, z
+        dx, dy, dz = quat_rotate_xyz(veh.q, 0.0, 0.0, -self.antenna_height_m)
+        return x + dx, y + dy, z + dz
 
     def measure(self, t: float) -> UwbMeasurement | None:
         pos, _vel, yaw = self._target_pose(t)
         q = yaw_quat(float(self.vehicle.yaw_rad)) if self._yaw_only_attitude else self.vehicle.q
-        return self.sensor.measure(t, self.block, self.antenna_position(), q, pos, yaw)
+        return self.sensor.measure(t, self.block, self._antenna_xyz(), q, pos, yaw)

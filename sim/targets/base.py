@@ -123,6 +123,11 @@ class TargetBase:
         vel = np.array([vxy[0], vxy[1], 0.0], dtype=float)
         return pos, vel, wrap_pi(self.heading(float(t), vxy))
 
+    def pose_floats(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float], float]:
+        """``pose`` in plain floats: NED position (m), velocity (m/s), yaw (rad). Kinds may compute it directly."""
+        pos, vel, yaw = self.pose(t)
+        return tuple(pos.tolist()), tuple(vel.tolist()), float(yaw)
+
 
 def wrap_pi(a: float) -> float:
     """Angle wrapped into (-pi, pi]."""

@@ -147,9 +147,14 @@ class PathTarget:
         return self.path.at_xyh(s)[2]  # the path's tangent, also while still (at the start and the end)
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """As TargetBase.pose, computed in one pass (the evaluation's hot path)."""
+        """As TargetBase.pose, computed in one pass."""
+        pos, vel, yaw = self.pose_floats(t)
+        return np.array(pos), np.array(vel), yaw
+
+    def pose_floats(self, t: float) -> tuple[tuple[float, float, float], tuple[float, float, float], float]:
+        """``pose`` in plain floats (the evaluation's hot path): NED position (m), velocity (m/s), yaw (rad)."""
         s, v = self.profile.s_and_speed(float(t))
         x, y, h = self.path.at_xyh(s)
         c, sn = math.cos(h), math.sin(h)
         yaw = math.atan2(sn, c)  # wrapped into (-pi, pi]
-        return np.array([x, y, -self.tag_height_m]), np.array([v * c, v * sn, 0.0]), yaw
+        return (float(x), float(y), -self.tag_height_m), (float(v * c), float(v * sn), 0.0), yaw

@@ -200,6 +200,11 @@ class VehicleModel:
         return np.array((self._x, self._y, self._z))
 
     @property
+    def position_xyz(self) -> tuple[float, float, float]:
+        """``position_ned`` as plain floats (x, y, z) m, NED."""
+        return self._x, self._y, self._z
+
+    @property
     def velocity_ned(self) -> np.ndarray:
         return np.array((self._vx, self._vy, self._vz))
 
