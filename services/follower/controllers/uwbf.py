@@ -6,7 +6,7 @@ Each UWB sample updates the tracker (services.follower.tracker) with the vehicle
 10 Hz tick between samples then commands, from the tracker's prediction at ``now``:
 
 * stand-off point  p_sp = p_t + D u,  u = unit vector from the target to the drone (line of sight),
-                   blended toward "behind the target's velocity" as the target walks (full at 2 m/s), only
+                   blended toward "behind the target's velocity" as the target walks (full at 4 m/s), only
                    while the drone is already on the back half: a drone that drifted to the side of the
                    path (a GPS estimate jump) is pulled back behind, so a turn toward that side does not
                    walk the target into it (paper-sim-gps seed 105 came within 0.03 m without it);
@@ -58,7 +58,7 @@ LAW_DEFAULTS = {
     "integral_limit_m_s": 0.3,  # |Ki * integral| at most this, m/s
     "max_dt_s": 0.5,  # longer gaps between commands are treated as this (s) for the limits
     "yaw_deadband_rad": math.radians(3.0),  # heading errors below this are not corrected
-    "behind_blend_m_s": 2.0,  # target speed of the full blend behind its velocity, m/s (0: line of sight only)
+    "behind_blend_m_s": 4.0,  # target speed of the full blend behind its velocity, m/s (0: line of sight only)
     "ff_caution": 1.0,  # feed-forward gain = s^2 / (s^2 + this * velocity variance)
     "ff_tau_s": 0.0,  # low-pass time constant of the feed-forward, s (0: none)
     "brake_factor": 3.0,  # the acceleration limit times this when the commanded speed decreases
