@@ -8,6 +8,7 @@ share every metric and figure. Times are the samples' stamps (s, the run's time 
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,6 +20,18 @@ _NAN = float("nan")
 
 def _f(v: float | None) -> float:
     return _NAN if v is None else float(v)
+
+
+_by_stamp = operator.attrgetter("stamp")
+
+
+def _xyz(msgs) -> np.ndarray:
+    """(n, 3) array of the messages' x_m, y_m, z_m (filled by column: much faster than from n tuples)."""
+    a = np.empty((len(msgs), 3), float)
+    a[:, 0] = [m.x_m for m in msgs]
+    a[:, 1] = [m.y_m for m in msgs]
+    a[:, 2] = [m.z_m for m in msgs]
+    return a
 
 
 @dataclass
@@ -106,11 +119,11 @@ class TraceRecorder:
             self.setpoints += 1
 
     def traces(self) -> Traces:
-        st = sorted(self.status, key=lambda m: m.stamp)
-        tv = sorted(self.truth_vehicle, key=lambda m: m.stamp)
-        tt = sorted(self.truth_target, key=lambda m: m.stamp)
-        vs = sorted(self.state, key=lambda m: m.stamp)
-        uw = sorted(self.uwb, key=lambda m: m.stamp)
+        st = sorted(self.status, key=_by_stamp)
+        tv = sorted(self.truth_vehicle, key=_by_stamp)
+        tt = sorted(self.truth_target, key=_by_stamp)
+        vs = sorted(self.state, key=_by_stamp)
+        uw = sorted(self.uwb, key=_by_stamp)
         return Traces(
             st_t=np.array([m.stamp for m in st], float),
             st_mode=[m.mode for m in st],
@@ -121,18 +134,18 @@ class TraceRecorder:
             st_theta_rad=np.array([_f(m.theta_rad) for m in st], float),
             st_meas_age_s=np.array([_f(m.measurement_age_s) for m in st], float),
             tv_t=np.array([m.stamp for m in tv], float),
-            tv_pos=np.array([(m.x_m, m.y_m, m.z_m) for m in tv], float).reshape(-1, 3),
+            tv_pos=_xyz(tv),
             tv_yaw=np.array([m.yaw_rad for m in tv], float),
             tt_t=np.array([m.stamp for m in tt], float),
-            tt_pos=np.array([(m.x_m, m.y_m, m.z_m) for m in tt], float).reshape(-1, 3),
+            tt_pos=_xyz(tt),
             vs_t=np.array([m.stamp for m in vs], float),
-            vs_pos=np.array([(m.x_m, m.y_m, m.z_m) for m in vs], float).reshape(-1, 3),
+            vs_pos=_xyz(vs),
             vs_yaw=np.array([m.yaw_rad for m in vs], float),
             uwb_t=np.array([m.stamp for m in uw], float),
             uwb_range_m=np.array([_f(m.range_m) for m in uw], float),
             uwb_aoa_rad=np.array([_f(m.aoa_rad) for m in uw], float),
             uwb_ok=np.array([m.status == "ok" for m in uw], bool),
-            events=[(e.stamp, e.kind, e.text or (e.result or "")) for e in sorted(self.events, key=lambda m: m.stamp)],
+            events=[(e.stamp, e.kind, e.text or (e.result or "")) for e in sorted(self.events, key=_by_stamp)],
             setpoints=self.setpoints,
         )
 

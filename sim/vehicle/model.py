@@ -333,12 +333,18 @@ class VehicleModel:
         times (x/y position or velocity, z or vz, yaw or yaw rate; a None field is not controlled)."""
         vals = (sp.x_m, sp.y_m, sp.z_m, sp.vx_m_s, sp.vy_m_s, sp.vz_m_s, sp.yaw_rad, sp.yaw_rate_rad_s)
         bad = ""
-        if any(v is not None and not math.isfinite(v) for v in vals):
-            bad = "a field is not finite"
-        elif (sp.x_m is None) != (sp.y_m is None) or (sp.vx_m_s is None) != (sp.vy_m_s is None):
-            bad = "x/y (or vx/vy) must come as a pair"
-        elif all(v is None for v in vals):
-            bad = "the setpoint controls nothing"
+        n_set = 0  # fields given
+        for v in vals:
+            if v is not None:
+                if not math.isfinite(v):
+                    bad = "a field is not finite"
+                    break
+                n_set += 1
+        if not bad:
+            if (sp.x_m is None) != (sp.y_m is None) or (sp.vx_m_s is None) != (sp.vy_m_s is None):
+                bad = "x/y (or vx/vy) must come as a pair"
+            elif n_set == 0:
+                bad = "the setpoint controls nothing"
         if bad:
             self.rejected_setpoints += 1
             if t - self._last_refused_event_t >= 5.0:
