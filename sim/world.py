@@ -178,15 +178,16 @@ class World:
     # --- stepping ----------------------------------------------------------------------------------------
     def step(self) -> WorldOutput:
         """Advances by one dt; returns what is due at the new time."""
-        self.vehicle.step(self.t, self.dt_s)
-        self.n += 1
-        t = self.t = self.n * self.dt_s
-        out = WorldOutput(t, self.vehicle.drain_events())
-        if self.n % self._state_every == 0:
-            out.state = self.vehicle.state_estimate(t)
-            out.truth_vehicle = self.vehicle.truth(t)
+        veh = self.vehicle
+        veh.step(self.t, self.dt_s)
+        n = self.n = self.n + 1
+        t = self.t = n * self.dt_s
+        out = WorldOutput(t, veh.drain_events())
+        if n % self._state_every == 0:
+            out.state = veh.state_estimate(t)
+            out.truth_vehicle = veh.truth(t)
             out.truth_target = self.target_truth(t)
-        if self.n % self._uwb_every == 0:
+        if n % self._uwb_every == 0:
             self.block += 1
             out.uwb_due = True
             out.uwb = self.measure(t)

@@ -15,7 +15,10 @@ def _finite(*values: float | None) -> bool:
     """Every value is None or a finite int / float (a plain loop: this runs on every sample)."""
     isfinite = math.isfinite
     for v in values:
-        if v is not None and not (isinstance(v, (int, float)) and isfinite(v)):
+        if type(v) is float:  # the usual case, without the isinstance checks
+            if not isfinite(v):
+                return False
+        elif v is not None and not (isinstance(v, (int, float)) and isfinite(v)):
             return False
     return True
 

@@ -52,7 +52,8 @@ def antenna_frame_xyz(antenna_pos_ned, body_q, target_pos_ned, antenna_yaw_offse
     dx = float(target_pos_ned[0]) - float(antenna_pos_ned[0])
     dy = float(target_pos_ned[1]) - float(antenna_pos_ned[1])
     dz = float(target_pos_ned[2]) - float(antenna_pos_ned[2])
-    w, x, y, z = (float(c) for c in body_q)
+    w, x, y, z = body_q
+    w, x, y, z = float(w), float(x), float(y), float(z)
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if n == 0.0 or not math.isfinite(n):
         raise ValueError("quaternion must be finite and non-zero")

@@ -29,6 +29,7 @@ class Path:
     def __init__(self, x0_m: float, y0_m: float, heading0_rad: float) -> None:
         self._segs: list[_Seg] = []
         self._starts: list[float] = []  # each segment's s0, for bisect
+        self._hint = 0  # the segment found last (walks read nearby arc lengths in turn)
         self._x, self._y, self._h = float(x0_m), float(y0_m), float(heading0_rad)
         self.start = (float(x0_m), float(y0_m))
         self.length_m = 0.0
@@ -75,8 +76,12 @@ class Path:
         if not self._segs:
             return self.start[0], self.start[1], self._h
         s = min(max(s_m, 0.0), self.length_m)
-        k = bisect.bisect_right(self._starts, s) - 1
-        seg = self._segs[min(max(k, 0), len(self._segs) - 1)]
+        segs, starts, k = self._segs, self._starts, self._hint
+        if not (starts[k] <= s and (k + 1 == len(starts) or s < starts[k + 1])):
+            # not on the last segment found: the last segment starting at or before s
+            k = min(max(bisect.bisect_right(starts, s) - 1, 0), len(segs) - 1)
+            self._hint = k
+        seg = segs[k]
         (x, y), h = self._at(seg, min(s - seg.s0, seg.length))
         return x, y, h
 

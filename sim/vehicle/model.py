@@ -67,6 +67,12 @@ def wrap_pi(a: float) -> float:
     return a - math.pi
 
 
+def _stamp(t: float) -> float:
+    """A message stamp (s): ``t``, never negative (as max(0.0, float(t)), without the builtin call)."""
+    t = float(t)
+    return t if t > 0.0 else 0.0
+
+
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """(w, x, y, z) of the ZYX (yaw, pitch, roll) rotation body FRD -> NED."""
     cr, sr = math.cos(roll * 0.5), math.sin(roll * 0.5)
@@ -272,7 +278,7 @@ class VehicleModel:
 
     def truth(self, t: float) -> TruthPose:
         return TruthPose(
-            stamp=max(0.0, float(t)),
+            stamp=_stamp(t),
             x_m=self._x,
             y_m=self._y,
             z_m=self._z,
@@ -307,7 +313,7 @@ class VehicleModel:
         batt = self.battery_remaining_frac
         # x .. vz are Python floats already (the truth, the bias and the noise all are)
         return VehicleState(
-            stamp=max(0.0, float(t)),
+            stamp=_stamp(t),
             x_m=x,
             y_m=y,
             z_m=z,
