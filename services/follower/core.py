@@ -35,7 +35,7 @@ _YAW_DT_CAP_S = 0.2  # the yaw-rate limit never allows more than this much time'
 # the bubble on the MEASURED planar range: closing speed at most what can still stop before min_distance_m
 BUBBLE_BRAKE_M_S2 = 2.0  # braking assumed for the stop, m/s^2 (a multicopter at a few degrees of tilt)
 BUBBLE_REACTION_S = 0.4  # setpoint -> tilt -> deceleration delay assumed, s
-_RATE_WINDOW_S = 0.45  # measured planar ranges within this of the latest give the range rate (least squares)
+_RATE_WINDOW_S = 0.25  # measured planar ranges within this of the latest (3 samples at 10 Hz) give the range rate
 # FollowerStatus fields a controller may fill
 _CTRL_FIELDS = (
     "planar_range_m", "range_error_m", "aoa_rad", "theta_rad", "target_x_m", "target_y_m", "target_cov_m2",
@@ -560,7 +560,7 @@ class FollowerCore:
                 rho_m, rate = meas
                 v_drone_toward = v.vx_m_s * math.cos(bearing) + v.vy_m_s * math.sin(bearing)
                 target_toward = -(rate + v_drone_toward)
-                vx, vy = limit_closing(vx, vy, bearing, rho_m, target_toward, c.min_distance_m, BUBBLE_BRAKE_M_S2, BUBBLE_REACTION_S)
+                vx, vy = limit_closing(vx, vy, bearing, rho_m, target_toward, c.min_distance_m, BUBBLE_BRAKE_M_S2, BUBBLE_REACTION_S, v_drone_toward)
             vx, vy = clamp_speed(vx, vy, c.max_speed_m_s)
         if x is not None:
             if _float_ok(tx) and _float_ok(ty):

@@ -83,14 +83,23 @@ def closing_speed_limit_m_s(gap_m: float, brake_m_s2: float, reaction_s: float) 
 
 def limit_closing(
     vx_m_s: float, vy_m_s: float, bearing_rad: float, range_m: float, target_toward_m_s: float,
-    min_distance_m: float, brake_m_s2: float, reaction_s: float,
+    min_distance_m: float, brake_m_s2: float, reaction_s: float, drone_toward_m_s: float | None = None,
+    overdrive: float = 4.0,
 ) -> tuple[float, float]:
     """The commanded velocity with its component toward the target (NED ``bearing_rad``) cut so that the
     closing speed (drone toward the target + the target's own ``target_toward_m_s`` toward the drone, m/s)
     stays within closing_speed_limit_m_s of the measured planar ``range_m``. A target walking into the
-    drone makes it back away; inside the bubble it always backs away."""
+    drone makes it back away; inside the bubble it always backs away. ``drone_toward_m_s``: the drone's
+    ACTUAL velocity toward the target; when the actual closing already exceeds the limit, the command
+    asks ``overdrive`` times the excess more (the vehicle's velocity loop brakes in proportion to the
+    error, so asking more brakes harder)."""
     ux, uy = math.cos(bearing_rad), math.sin(bearing_rad)
-    allowed = closing_speed_limit_m_s(range_m - min_distance_m, brake_m_s2, reaction_s) - target_toward_m_s
+    c_max = closing_speed_limit_m_s(range_m - min_distance_m, brake_m_s2, reaction_s)
+    allowed = c_max - target_toward_m_s
+    if drone_toward_m_s is not None:
+        excess = drone_toward_m_s + target_toward_m_s - c_max
+        if excess > 0.0:
+            allowed -= overdrive * excess
     toward = vx_m_s * ux + vy_m_s * uy
     if toward <= allowed:
         return vx_m_s, vy_m_s

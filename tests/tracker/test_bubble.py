@@ -52,11 +52,22 @@ def test_target_walking_into_the_drone_makes_it_back_away():
     assert _toward(rig) < -0.8  # clearly backing away at 0.9 m
 
 
-@pytest.mark.parametrize("seed", [105])
+@pytest.mark.parametrize("seed", [105, 109])
 def test_gps_turn_keeps_the_bubble(seed):
-    """The case that came within 0.03 m: paper-sim-gps seed 105, uwbf, the target turns into the drone."""
+    """The cases that came within 0.03 m (105) and 0.45 m (109): paper-sim-gps, uwbf, the target turns into the drone."""
     from sim.evaluate import run_scenario
 
     r = run_scenario("paper-sim-gps", seed=seed, controller="uwbf", duration_s=56.0)
     assert r.metrics["min_separation_m"] > 0.5
     assert r.metrics["land_events"] == 0
+
+
+def test_actual_closing_beyond_the_envelope_brakes_harder():
+    """The vehicle lags its setpoint: when its ACTUAL closing speed already exceeds the envelope the
+    command asks for more than the envelope alone (here: the law says 0, the drone still closes at 1.5 m/s)."""
+    env = closing_speed_limit_m_s(0.5, 2.0, 0.4)
+    plain = limit_closing(0.0, 0.0, 0.0, 1.0, 0.0, 0.5, 2.0, 0.4)
+    hard = limit_closing(0.0, 0.0, 0.0, 1.0, 0.0, 0.5, 2.0, 0.4, drone_toward_m_s=1.5, overdrive=4.0)
+    assert plain == (0.0, 0.0)  # the law's 0 is within the envelope
+    assert hard[0] == pytest.approx(env - 4.0 * (1.5 - env))
+    assert hard[0] < -1.0
