@@ -297,7 +297,7 @@ class VehicleModel:
         roll, pitch = att[0], att[1]
         n = self._normals(7)
         walk = self._walk_axes()
-        if any(walk):
+        if True in walk:
             self._advance_bias(t)
         b, br = self._bias, self._bias_rate
         sp, sv, sy = p.mocap_position_sigma_m, p.mocap_velocity_sigma_m_s, p.mocap_yaw_sigma_rad
@@ -329,8 +329,7 @@ class VehicleModel:
             landed_state=self.landed_state,  # type: ignore[arg-type]
             battery_remaining_frac=batt,
             battery_voltage_v=p.battery_empty_v + (p.battery_full_v - p.battery_empty_v) * batt,
-            position_valid=True,
-            link_ok=True,
+            # position_valid and link_ok: their defaults (True); fewer keywords keep the call cheap
         )
 
     # ------------------------------------------------------------------ inputs
