@@ -69,6 +69,8 @@ def _airborne(v: VehicleState) -> bool:
 
 
 def _float_ok(v: Any) -> bool:
+    if type(v) is float:  # the usual case, without the isinstance checks
+        return math.isfinite(v) and abs(v) <= 1e9
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e9
 
 
@@ -294,11 +296,18 @@ class FollowerCore:
             return None
         rate = 0.0
         if len(h) >= 3:
-            t0 = sum(p[0] for p in h) / len(h)
-            r0 = sum(p[1] for p in h) / len(h)
-            stt = sum((p[0] - t0) ** 2 for p in h)
+            # least squares slope; plain loops summing in order (as sum() does, without generator frames)
+            st = sr = 0.0
+            for ti, ri in h:
+                st += ti
+                sr += ri
+            t0, r0 = st / len(h), sr / len(h)
+            stt = str_ = 0.0
+            for ti, ri in h:
+                stt += (ti - t0) ** 2
+                str_ += (ti - t0) * (ri - r0)
             if stt > 1e-6:
-                rate = sum((p[0] - t0) * (p[1] - r0) for p in h) / stt
+                rate = str_ / stt
         rho = h[-1][1] + min(rate, 0.0) * max(now - h[-1][0], 0.0)
         return max(rho, 0.0), rate
 
