@@ -258,7 +258,9 @@ class VehicleModel:
     @property
     def battery_remaining_frac(self) -> float:
         p = self.vehicle_params
-        return max(0.0, min(1.0, p.battery_start_frac - self._armed_time_s / p.battery_endurance_s))
+        f = p.battery_start_frac - self._armed_time_s / p.battery_endurance_s
+        f = f if f < 1.0 else 1.0  # = max(0.0, min(1.0, f)), NaN -> 1.0 included, without the builtin calls
+        return f if f > 0.0 else 0.0
 
     @property
     def battery_voltage_v(self) -> float:
