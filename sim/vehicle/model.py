@@ -137,6 +137,7 @@ class VehicleModel:
         self._q_xy: deque = deque()
         self._q_z: deque = deque()
         self._q_yaw: deque = deque()
+        self._q_next = math.inf  # no queued setpoint is due before this time (s): a lower bound of the heads
         self._latest_sp: VehicleSetpoint | None = None
         self._sp_times: deque = deque()
         self._last_sp_t: float | None = None
@@ -369,6 +370,9 @@ class VehicleModel:
         self._q_xy.append((t + p.xy_delay_s, (sp.x_m, sp.y_m, sp.vx_m_s, sp.vy_m_s)))
         self._q_z.append((t + p.z_setpoint_delay_s, (sp.z_m, sp.vz_m_s)))
         self._q_yaw.append((t + p.yaw_delay_s, (sp.yaw_rad, sp.yaw_rate_rad_s)))
+        due = min(t + p.xy_delay_s, t + p.z_setpoint_delay_s, t + p.yaw_delay_s)
+        if due < self._q_next:
+            self._q_next = due
         # a fallback failsafe (Position/Altitude/Stabilized) clears as soon as the stream is back
         if self._failsafe in (M.POSCTL, M.ALTCTL, M.STABILIZED) and self._user_mode == M.OFFBOARD:
             self._failsafe = None
@@ -617,11 +621,16 @@ class VehicleModel:
         q = self._q_yaw
         while q and q[0][0] <= tn:
             self._sp_yaw = q.popleft()[1]
+        nxt = math.inf
+        for q in (self._q_xy, self._q_z, self._q_yaw):
+            if q and q[0][0] < nxt:
+                nxt = q[0][0]
+        self._q_next = nxt
 
     def _supervise(self, tn: float) -> None:
         """The commander: failsafe, take-off and landing detection, auto-disarm."""
         px = self.params
-        if self._q_xy or self._q_z or self._q_yaw:
+        if tn >= self._q_next:  # a queued setpoint is due (skips the queue checks on most steps)
             self._pop_due(tn)
         if not self.armed:
             return
