@@ -29,6 +29,7 @@ SUMMARY_KEYS: dict[str, str] = {
     "loc_err_rms_m": "max",
     "rel_err_rms_m": "max",
     "rel_err_max_m": "max",
+    "rel_body_err_rms_m": "max",
     "range_err_rms_m": "max",
     "range_err_max_m": "max",
     "range_err_mean_m": "max_abs",
@@ -75,6 +76,12 @@ def _interp(t_query: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarra
     for k in range(values.shape[1]):
         out[inside, k] = np.interp(t_query[inside], t, values[:, k])
     return out
+
+
+def _to_heading(v_ne: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
+    """(n, 2) north/east vectors rotated into the frame of heading ``yaw_rad`` (forward, right)."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.stack([c * v_ne[:, 0] + s * v_ne[:, 1], -s * v_ne[:, 0] + c * v_ne[:, 1]], axis=1)
 
 
 def _interp_angle(t_query: np.ndarray, t: np.ndarray, ang: np.ndarray) -> np.ndarray:
@@ -176,6 +183,14 @@ def compute_metrics(tr: Traces, spec: MetricSpec) -> dict[str, Any]:
             r = np.hypot(rel[rok, 0], rel[rok, 1])
             m["rel_err_rms_m"] = float(np.sqrt(np.mean(r**2)))
             m["rel_err_max_m"] = float(np.max(r))
+        # the same relative error in each drone's own heading frame (estimated vs true yaw): what a UWB
+        # filter can be asked for, since the vehicle's own yaw-estimate error rotates the NE axes
+        ye = _interp_angle(ts, tr.vs_t, tr.vs_yaw)
+        yt = _interp_angle(ts, tr.tv_t, tr.tv_yaw)
+        relb = _to_heading(est - drone_est, ye) - _to_heading(true_t - drone_true, yt)
+        bok = np.all(np.isfinite(relb), axis=1)
+        if bok.any():
+            m["rel_body_err_rms_m"] = float(np.sqrt(np.mean(np.sum(relb[bok] ** 2, axis=1))))
     m["estimate_samples"] = int(ok.sum())
 
     # --- truth geometry over the following phase (truth/vehicle timeline) ------------------------------

@@ -152,3 +152,24 @@ def test_figures_and_report_are_written(tmp_path):
     assert doc["summary"]["loc_err_max_y_m"]["worst"] == pytest.approx(0.2)
     rep = (out / "report.md").read_text()
     assert "never above 0.3" in rep and "pass (< 0.3)" in rep and "fig23_localization_error.png" in rep
+
+
+def test_heading_frame_relative_error_removes_the_vehicles_own_yaw_and_position_estimate_errors():
+    """A perfect UWB relative fix seen through a drone estimate that is off by 0.1 rad of yaw and (0.3, 0.2) m."""
+    yaw_err, pos_err, range_m = 0.1, (0.3, 0.2), 1.7
+    rec = TraceRecorder()
+    for k in range(0, 501):
+        t = k * 0.02
+        tx = 2.0 + t
+        rec.add("truth/target", TruthPose(stamp=t, x_m=tx, y_m=0.0, z_m=0.0, body="target"))
+        rec.add("truth/vehicle", TruthPose(stamp=t, x_m=tx - range_m, y_m=0.0, z_m=-2.0, yaw_rad=0.0, body="drone"))
+        rec.add("vehicle/state", VehicleState(stamp=t, x_m=tx - range_m + pos_err[0], y_m=pos_err[1], z_m=-2.0, vx_m_s=1.0, vy_m_s=0.0, vz_m_s=0.0, yaw_rad=yaw_err))
+    for k in range(0, 101):
+        t = k * 0.1
+        ex = 2.0 + t - range_m + pos_err[0] + range_m * math.cos(yaw_err)
+        ey = pos_err[1] + range_m * math.sin(yaw_err)
+        rec.add("follower/status", FollowerStatus(stamp=t, mode="takeoff" if t < 2.0 else "follow", target_x_m=ex, target_y_m=ey))
+        rec.add("uwb/measurement", UwbMeasurement(stamp=t, block=k + 1, range_m=range_m, aoa_rad=0.0))
+    m = compute_metrics(rec.traces(), SPEC)
+    assert m["rel_err_rms_m"] == pytest.approx(2 * range_m * math.sin(yaw_err / 2), abs=1e-6)  # the yaw error's chord
+    assert m["rel_body_err_rms_m"] == pytest.approx(0.0, abs=1e-9)
