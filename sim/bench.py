@@ -16,7 +16,7 @@ import time
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="uwbf bench evaluate", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="paper-sim")
-    p.add_argument("--repeat", type=int, default=3, help="evaluate runs (seeds 1..N); the median counts")
+    p.add_argument("--repeat", type=int, default=7, help="evaluate runs (seeds 1..N); median and best are reported")
     p.add_argument("--steps", type=int, default=20000, help="model steps timed per model")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(list(argv or []))
@@ -36,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     wall = statistics.median(runs)
     speedup = sc.duration_s / wall
     cpu = statistics.median(cpus)  # CPU time: what the run costs, whatever else the host is doing
+    best = min(cpus)  # the least disturbed run: the code's own cost on a shared host
 
     # per-step costs, on the scenario's own models: the vehicle flying in offboard (take-off, then a velocity
     # setpoint stream at 10 Hz, as the follower sends), the sensor on a moving geometry
@@ -85,13 +86,14 @@ def main(argv: list[str] | None = None) -> int:
         "vehicle_state_estimate_us": round(est_us, 2),
         "sensor_measure_us": round(sens_us, 2),
         "sensor_model": sensor.model,
+        "best_cpu_speedup_x": round(sc.duration_s / best, 1),
         "goal_speedup_x": 500,
     }
     if args.json:
         print(json.dumps(result))
     else:
         print(f"evaluate {sc.name}: {sc.duration_s:.0f} s of sim in {wall:.3f} s wall (median of {args.repeat}) = {speedup:.0f}x real time (goal >= 500x); "
-              f"CPU {cpu:.3f} s = {sc.duration_s / cpu:.0f}x")
+              f"CPU {cpu:.3f} s = {sc.duration_s / cpu:.0f}x (best run {sc.duration_s / best:.0f}x)")
         print(f"vehicle model step ({w.dt_s * 1000:.0f} ms, flying, 10 Hz setpoints): {veh_us:.1f} us; state_estimate: {est_us:.1f} us")
         print(f"UWB sensor ({sensor.model}) measure: {sens_us:.1f} us per block")
     return 0
