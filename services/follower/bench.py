@@ -6,8 +6,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -15,6 +13,7 @@ import time
 
 from schemas.uwb import UwbMeasurement
 from services.runtime.ports import free_port, wait_port
+from services.runtime.procs import stop_process_groups
 from schemas.vehicle import VehicleEvent, VehicleState
 from services.follower.config import load_preset
 from services.follower.core import FollowerCore
@@ -113,14 +112,7 @@ def bench_latency(samples: int) -> dict:
             bus.close()
             session.close()
     finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5)
+        stop_process_groups(reversed(procs))
     lat.sort()
     if not lat:
         return {"latency_samples": 0}

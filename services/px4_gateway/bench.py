@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -24,35 +23,18 @@ import numpy as np  # noqa: E402
 from schemas.vehicle import VehicleSetpoint  # noqa: E402
 from services.runtime.bus import Bus  # noqa: E402
 from services.runtime.config import CommonSettings  # noqa: E402
+from services.runtime.ports import free_port  # noqa: E402
+from services.runtime.procs import stop_process_groups  # noqa: E402
 from services.runtime.session import open_session  # noqa: E402
 
 YAW_STEP_RAD = 1e-4  # sample i is sent with yaw = (i % 10000) * YAW_STEP_RAD
 
 
-def _free_port(kind: int = socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stop(p: subprocess.Popen) -> None:
-    if p.poll() is None:
-        try:
-            os.killpg(p.pid, signal.SIGTERM)
-            p.wait(5)
-        except (ProcessLookupError, subprocess.TimeoutExpired):
-            try:
-                os.killpg(p.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            p.wait(5)
-
-
 def run(count: int, rate_hz: float) -> dict:
     from pymavlink import mavutil
 
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    udp = _free_port(socket.SOCK_DGRAM)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    udp = free_port(socket.SOCK_DGRAM)
     py = sys.executable
     quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     router = subprocess.Popen([py, "-m", "services.cli", "router", "--listen", endpoint, "--log-level", "warning"], **quiet)
@@ -117,8 +99,8 @@ def run(count: int, rate_hz: float) -> dict:
             session.close()
             px4.close()
     finally:
-        _stop(gw)
-        _stop(router)
+        stop_process_groups([gw])
+        stop_process_groups([router])
     lat = np.array([got[k] - sent[k] for k in sent if k in got]) * 1e3
     if lat.size == 0:
         raise RuntimeError("no latency samples")

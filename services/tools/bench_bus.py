@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -20,6 +19,7 @@ import numpy as np
 from schemas import UwbMeasurement
 from services.runtime.bus import Bus
 from services.runtime.ports import free_port
+from services.runtime.procs import stop_process_groups
 from services.runtime.config import CommonSettings
 from services.runtime.session import open_session
 
@@ -113,10 +113,7 @@ def run(n_rtt: int, n_burst: int) -> dict:
         finally:
             session.close()
     finally:
-        for p in (echo, router):
-            os.killpg(p.pid, signal.SIGTERM)
-        for p in (echo, router):
-            p.wait(5)
+        stop_process_groups((echo, router))
     rtt_us = np.array(rtts) * 1e6
     return {
         "round_trip_us": {"p50": round(float(np.percentile(rtt_us, 50)), 1), "p99": round(float(np.percentile(rtt_us, 99)), 1), "n": len(rtts), "lost": n_rtt - len(rtts)},

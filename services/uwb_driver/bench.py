@@ -10,7 +10,6 @@ import argparse
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -21,6 +20,7 @@ import numpy as np
 
 from schemas.uwb import UwbMeasurement
 from services.runtime.ports import free_port, wait_port
+from services.runtime.procs import stop_process_groups
 from services.uwb_driver.parser import ReportParser
 
 
@@ -125,14 +125,7 @@ def latency(samples: int, rate_hz: float, generation: str = "1.0") -> dict:
     finally:
         if session is not None:
             session.close()
-        for p in reversed(procs):
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(5)
+        stop_process_groups(reversed(procs))
         emu.close()
         try:
             os.rmdir(tmp)
