@@ -10,6 +10,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "parser": ("services.uwb_driver.bench:main", "UWB parser lines/s and line-end-to-Zenoh latency"),
     "gateway": ("services.px4_gateway.bench:main", "setpoint on Zenoh to MAVLink message latency"),
     "follower": ("services.follower.bench:main", "follower core step cost and UWB-to-setpoint latency over Zenoh"),
+    "viewer": ("services.viewer.bench:main", "viewer logging cost per sample into a .rrd"),
     "evaluate": ("sim.bench:main", "evaluate speed-up over real time and per-step model costs"),
 }
 
