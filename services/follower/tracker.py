@@ -77,6 +77,11 @@ class TrackerParams:
     # what the angle is: "array" = the two-antenna baseline reading asin(cos(el) sin(az)) (real device);
     # "planar" = the horizontal azimuth atan2(dy, dx) - yaw (the paper's simulated sensor)
     aoa_geometry: str = "array"
+    # turn-aware interacting multiple model (two-mode GPB1, see TargetTracker._apply): a manoeuvre mode whose
+    # white-acceleration density is ``imm_high_factor`` times accel_psd_m2_s3; None: off (plain CV EKF)
+    imm_high_factor: float | None = None
+    imm_p_enter: float = 0.02  # per-sample probability CV -> manoeuvre
+    imm_p_leave: float = 0.2  # per-sample probability manoeuvre -> CV
 
     def validate(self) -> None:
         checks = {
@@ -88,6 +93,9 @@ class TrackerParams:
             "velocity_tau_s": self.velocity_tau_s is None or self.velocity_tau_s > 0,
             "reinit_after": self.reinit_after >= 1,
             "aoa_geometry": self.aoa_geometry in ("array", "planar"),
+            "imm_high_factor": self.imm_high_factor is None or self.imm_high_factor > 1.0,
+            "imm_p_enter": 0.0 < self.imm_p_enter < 1.0,
+            "imm_p_leave": 0.0 < self.imm_p_leave < 1.0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -204,6 +212,8 @@ class TargetTracker:
         self.updates_since_init = 0  # accepted samples since the last (re)start
         self.range_scale = 1.0  # adapted variance factors (>= 1)
         self.aoa_scale = 1.0
+        self.mode_prob = np.array([1.0, 0.0])  # IMM: P(constant velocity), P(manoeuvre) after the last update
+        self._dq: np.ndarray | None = None  # IMM: the manoeuvre mode's extra kinematic covariance since then
 
     # -- geometry ----------------------------------------------------------------------------------
     @property
@@ -225,6 +235,8 @@ class TargetTracker:
         self.t = None
         self._frames.clear()
         self._rejected_run = 0
+        self.mode_prob = np.array([1.0, 0.0])
+        self._dq = None
 
     # -- prediction --------------------------------------------------------------------------------
     def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -260,6 +272,9 @@ class TargetTracker:
         self.P[k, :] = f @ self.P[k, :]
         self.P[:, k] = self.P[:, k] @ f.T
         self.P[k, k] += q
+        if self.params.imm_high_factor is not None:
+            extra = (self.params.imm_high_factor - 1.0) * q
+            self._dq = extra if self._dq is None else f @ self._dq @ f.T + extra
         self.t = t
         self._clamp_speed()
 
@@ -320,6 +335,8 @@ class TargetTracker:
         self._aoa_miss = 0
         self._range_only_run = 0
         self.updates_since_init = 1
+        self.mode_prob = np.array([1.0, 0.0])
+        self._dq = None
 
     def _shift_noise(self) -> None:
         """A new ranging frame: the oldest per-frame angle noise leaves the window, a fresh one enters."""
@@ -374,7 +391,14 @@ class TargetTracker:
         return total / n, h
 
     def _apply(self, z: np.ndarray, hx: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float) -> float | None:
-        """One EKF update if the innovation passes the gate; returns its NIS (negative: gated out, None: singular)."""
+        """One EKF update if the innovation passes the gate; returns its NIS (negative: gated out, None: singular).
+
+        With ``imm_high_factor`` set this is a two-mode GPB1 step: the prior of the manoeuvre mode is the
+        CV prior plus the extra process noise accumulated since the last update (same mean: both modes are
+        kinematic CV, they differ in how much the velocity may have changed); each mode is updated, weighted
+        by its innovation likelihood times its Markov-predicted probability, and the two are merged (moments,
+        spread of the means included). The gate accepts what either mode explains; the NIS returned is the
+        CV mode's (what the soft manoeuvre detection reads)."""
         y = z - hx
         if len(y) == 2:
             y[1] = math.remainder(float(y[1]), 2.0 * math.pi)
@@ -384,16 +408,52 @@ class TargetTracker:
         except np.linalg.LinAlgError:
             return None
         nis = float(y @ Si @ y)
-        if not math.isfinite(nis) or nis > gate:
-            return -nis if math.isfinite(nis) else None
+        high = None
+        if self._dq is not None:
+            P2 = self.P.copy()
+            P2[:4, :4] += self._dq
+            S2 = H @ P2 @ H.T + R
+            try:
+                S2i = np.linalg.inv(S2)
+                nis2 = float(y @ S2i @ y)
+                high = (P2, S2, S2i, nis2)
+            except np.linalg.LinAlgError:
+                high = None
+        nis_gate = nis if high is None or not math.isfinite(high[3]) else min(nis, high[3])
+        if not math.isfinite(nis_gate) or nis_gate > gate:
+            return -nis_gate if math.isfinite(nis_gate) else None
         self._adapt(y, np.diag(S))  # accepted samples only: a lost filter must not talk itself into big noise
-        K = self.P @ H.T @ Si
-        self.x = self.x + K @ y
-        ikh = np.eye(self._dim) - K @ H
-        self.P = ikh @ self.P @ ikh.T + K @ R @ K.T
-        self.P = 0.5 * (self.P + self.P.T)
+        x1, P1 = self._kalman(y, H, R, self.P, Si)
+        if high is not None:
+            P2, S2, S2i, nis2 = high
+            x2, P2u = self._kalman(y, H, R, P2, S2i)
+            pe, pl = self.params.imm_p_enter, self.params.imm_p_leave
+            m0, m1 = float(self.mode_prob[0]), float(self.mode_prob[1])
+            c = np.array([m0 * (1 - pe) + m1 * pl, m0 * pe + m1 * (1 - pl)])  # Markov-predicted mode probabilities
+            # log-likelihoods of the innovation under each mode, relative (the common 2 pi factor cancels)
+            l1 = -0.5 * nis - 0.5 * math.log(max(np.linalg.det(S), 1e-300))
+            l2 = -0.5 * nis2 - 0.5 * math.log(max(np.linalg.det(S2), 1e-300))
+            lm = max(l1, l2)
+            w = c * np.array([math.exp(l1 - lm), math.exp(l2 - lm)])
+            mu = w / w.sum() if w.sum() > 0 and np.all(np.isfinite(w)) else c
+            x = mu[0] * x1 + mu[1] * x2
+            d1, d2 = x1 - x, x2 - x
+            P = mu[0] * (P1 + np.outer(d1, d1)) + mu[1] * (P2u + np.outer(d2, d2))
+            self.x, self.P = x, 0.5 * (P + P.T)
+            self.mode_prob = mu
+            self._dq = None
+        else:
+            self.x, self.P = x1, P1
         self.stats.last_innovation = tuple(float(v) for v in y)
         return nis
+
+    def _kalman(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, P: np.ndarray, Si: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Kalman update of (self.x, P) with innovation y (Joseph form); returns the new (x, P)."""
+        K = P @ H.T @ Si
+        x = self.x + K @ y
+        ikh = np.eye(self._dim) - K @ H
+        Pn = ikh @ P @ ikh.T + K @ R @ K.T
+        return x, 0.5 * (Pn + Pn.T)
 
     def _adapt(self, y: np.ndarray, s_diag: np.ndarray) -> None:
         """Measured-noise adaptation: each component's normalized innovation squared (clipped against single
@@ -548,4 +608,5 @@ class TargetTracker:
             "aoa_scale": self.aoa_scale,
             "bad_input": s.bad_input,
             "mean_nis": s.mean_nis,
+            "p_maneuver": float(self.mode_prob[1]),
         }

@@ -77,7 +77,13 @@ TRACKER_DEFAULTS = TrackerParams(
     aoa_cone_rad=math.radians(60.0),
     aoa_geometry="array",
     max_speed_m_s=3.0,  # a walking person or a ground robot: faster estimates are a diverging filter
-    maneuver_nis=6.0,  # soft manoeuvre detection (chosen on paper-sim seeds 1-10: worst axis 0.23 -> 0.15 m)
+    # turn-aware two-mode IMM (CV + a manoeuvre mode with 30x the acceleration density) instead of the
+    # NIS-triggered widening (maneuver_nis): chosen on paper-sim seeds 1-10 (worst axis 0.164 -> 0.147 m),
+    # checked on 1001-1010 (0.228 -> 0.162 m); see docs/beyond-the-paper.md
+    maneuver_nis=None,
+    imm_high_factor=30.0,
+    imm_p_enter=0.002,
+    imm_p_leave=0.3,
 )
 
 
