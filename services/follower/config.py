@@ -48,6 +48,9 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     tracker_average_n: Annotated[int, _m("samples in the firmware's AoA moving average (PAVRG; 1: raw angles); null: 10 (the kit's default)", ge=1, le=64)] | None = None
     tracker_aoa_sigma_deg: Annotated[float, _m("std of the device's (averaged) AoA output the tracker assumes, deg; null: 6 (real device)", gt=0.0, le=45.0)] | None = None
     tracker_accel_psd_m2_s3: Annotated[float, _m("white-acceleration spectral density of the target motion model, m^2/s^3; null: 0.1", gt=0.0, le=100.0)] | None = None
+    tracker_imm_high_factor: Annotated[float, _m("tracker IMM: the manoeuvre mode's acceleration-noise multiple of the constant-velocity mode; null: the controller's default (30)", ge=1.0, le=1000.0)] | None = None
+    tracker_imm_p_enter: Annotated[float, _m("tracker IMM: per-sample probability of entering the manoeuvre mode; null: default (0.002)", gt=0.0, lt=1.0)] | None = None
+    tracker_imm_p_leave: Annotated[float, _m("tracker IMM: per-sample probability of leaving the manoeuvre mode; null: default (0.3)", gt=0.0, lt=1.0)] | None = None
     # --- safety ---------------------------------------------------------------------------------------------
     max_speed_m_s: Annotated[float, _m("maximum commanded horizontal speed, m/s (direction kept)", gt=0.0, le=20.0)] = 3.0
     max_yaw_rate_rad_s: Annotated[float, _m("maximum rate of change of the yaw setpoint, rad/s (below PX4 MC_YAWRATE_MAX 200 deg/s)", gt=0.0, le=20.0)] = 3.0

@@ -39,3 +39,18 @@ def test_scenarios_match_their_sensor(name):
 def test_bad_values_name_the_field(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         FollowerConfig().with_overrides(bad)
+
+
+def test_imm_settings_come_from_the_follower_config_and_are_validated():
+    import pytest
+
+    from services.follower.config import load_preset
+    from services.follower.controllers import make_controller
+
+    cfg = load_preset("uwbf-sim-tuned").with_overrides({"tracker_imm_high_factor": 10.0, "tracker_imm_p_enter": 0.01, "tracker_imm_p_leave": 0.4})
+    p = make_controller("uwbf", cfg).tracker.params
+    assert (p.imm_high_factor, p.imm_p_enter, p.imm_p_leave) == (10.0, 0.01, 0.4)
+    default = make_controller("uwbf", load_preset("uwbf-sim-tuned")).tracker.params
+    assert default.imm_high_factor == 30.0  # the controller's default when the config says nothing
+    with pytest.raises(ValueError, match="tracker_imm_p_enter"):
+        load_preset("uwbf-sim-tuned").with_overrides({"tracker_imm_p_enter": 1.5})
