@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from services.runtime.ports import free_port, free_udp_port, wait_port
-from sim.scenarios import Scenario, ScenarioError
+from sim.scenarios import Scenario, ScenarioError, add_run_arguments
 
 RECORDED = ("follower/status", "truth/vehicle", "truth/target", "vehicle/state", "uwb/measurement", "vehicle/event", "vehicle/setpoint")
 
@@ -98,18 +98,10 @@ def viewer_available() -> bool:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="uwbf sim", description="Run a scenario through real processes (router, sim-world, follower, viewer).")
-    p.add_argument("--scenario", default="paper-sim", help="scenario name or .toml path")
-    p.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
-    p.add_argument("--controller", default=None, help="controller (overrides the scenario)")
-    p.add_argument("--config", default=None, help="follower preset or TOML path (overrides the scenario)")
-    p.add_argument("--sensor", default=None, help="sensor model or TOML file (overrides the scenario)")
-    p.add_argument("--duration", type=float, default=None, help="override the scenario's duration, s")
+    add_run_arguments(p)
     p.add_argument("--speed", type=float, default=1.0, help="times faster than real time (bus level; default 1)")
-    p.add_argument("--out", default=None, help="run folder (default runs/<scenario>-<time>/)")
     p.add_argument("--viewer", choices=("none", "record", "web"), default="record", help="Rerun viewer: none, record into the run folder (default), or serve it live")
     p.add_argument("--devices", action="store_true", help="device level: emulated Qorvo pty, MAVLink vehicle and QTM server with the real drivers (1x wall clock)")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
-    p.add_argument("--json", action="store_true", help="print one JSON object (the summary) on stdout")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
     return p
 

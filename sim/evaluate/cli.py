@@ -14,23 +14,15 @@ import sys
 import time
 
 from sim.evaluate.run_folder import _clean, default_run_dir, write_run_folder
-from sim.scenarios import ScenarioError
+from sim.scenarios import ScenarioError, add_run_arguments
 
 
 def build_parser(prog: str = "uwbf evaluate") -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=prog, description="Run a scenario in-process (lockstep) over seeds; metrics, figures, report.")
-    p.add_argument("--scenario", default="paper-sim", help="scenario name (sim/scenarios/NAME.toml) or a .toml path")
+    add_run_arguments(p)
     p.add_argument("--seeds", type=int, default=1, help="number of seeds (default 1)")
-    p.add_argument("--seed", type=int, default=None, help="first seed (default: the scenario's)")
-    p.add_argument("--controller", default=None, help="controller: paper | uwbf (overrides the scenario)")
-    p.add_argument("--config", default=None, help="follower preset name or TOML path (overrides the scenario)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="follower config override (repeatable)")
-    p.add_argument("--sensor", default=None, help="sensor model (gaussian|firmware|measured) or a TOML file with [sensor]")
-    p.add_argument("--duration", type=float, default=None, help="override the scenario's duration, s")
-    p.add_argument("--out", default=None, help="run folder (default runs/<scenario>-<time>/)")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
     p.add_argument("--no-write", action="store_true", help="write no run folder")
-    p.add_argument("--json", action="store_true", help="print one JSON object (the summary) on stdout")
     return p
 
 

@@ -177,4 +177,17 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return parse_scenario(_read_toml(p), str(p), str(p))
 
 
-__all__ = ["Scenario", "ScenarioError", "load_scenario", "names", "parse_scenario"]
+def add_run_arguments(p) -> None:
+    """The flags `uwbf evaluate` and `uwbf sim` share: which scenario, its overrides, and the run folder."""
+    p.add_argument("--scenario", default="paper-sim", help="scenario name (sim/scenarios/NAME.toml) or a .toml path")
+    p.add_argument("--seed", type=int, default=None, help="(first) seed (default: the scenario's)")
+    p.add_argument("--controller", default=None, help="controller: paper | uwbf (overrides the scenario)")
+    p.add_argument("--config", default=None, help="follower preset name or TOML path (overrides the scenario)")
+    p.add_argument("--sensor", default=None, help="sensor model (gaussian|firmware|measured) or a TOML file with [sensor]")
+    p.add_argument("--duration", type=float, default=None, help="override the scenario's duration, s")
+    p.add_argument("--out", default=None, help="run folder (default runs/<scenario>-<time>/)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNGs")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the summary) on stdout")
+
+
+__all__ = ["Scenario", "ScenarioError", "add_run_arguments", "load_scenario", "names", "parse_scenario"]
