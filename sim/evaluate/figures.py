@@ -30,6 +30,18 @@ FIGURES = {
 }
 
 
+def _finish_series(fig, ax, tr, ylabel: str, title: str, path: Path, legend_loc: str) -> Path:
+    """The common end of a time-series figure: follow-start line, axes, grid, legend, title; saves it."""
+    _follow_line(ax, tr)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc=legend_loc, fontsize=8)
+    ax.set_title(title)
+    _save(fig, path)
+    return path
+
+
 def _save(fig, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -77,15 +89,8 @@ def draw_all(tr: Traces, spec: MetricSpec, out_dir: str | Path, title: str = "")
         ax.plot(tr.tv_t, aoa, color="k", lw=0.7, alpha=0.7, label="true AoA")
     for s in (-15, 15):
         ax.axhline(s, color="r", ls=":", lw=1)
-    _follow_line(ax, tr)
     ax.set_ylim(-60, 60)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("AoA (deg, + clockwise)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title("AoA" + suffix)
-    _save(fig, out / "fig19_aoa.png")
-    written.append(out / "fig19_aoa.png")
+    written.append(_finish_series(fig, ax, tr, "AoA (deg, + clockwise)", "AoA" + suffix, out / "fig19_aoa.png", "upper right"))
 
     # Fig. 20: range vs wanted
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -95,14 +100,7 @@ def draw_all(tr: Traces, spec: MetricSpec, out_dir: str | Path, title: str = "")
         tgt = _interp(tr.tv_t, tr.tt_t, tr.tt_pos)
         ax.plot(tr.tv_t, np.hypot(tgt[:, 0] - tr.tv_pos[:, 0], tgt[:, 1] - tr.tv_pos[:, 1]), color="k", lw=0.7, alpha=0.7, label="true planar range")
     ax.axhline(spec.following_distance_m, color="r", ls=":", lw=1, label="wanted")
-    _follow_line(ax, tr)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("range (m)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title("Range" + suffix)
-    _save(fig, out / "fig20_range.png")
-    written.append(out / "fig20_range.png")
+    written.append(_finish_series(fig, ax, tr, "range (m)", "Range" + suffix, out / "fig20_range.png", "upper right"))
 
     # Fig. 21: height vs wanted
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -111,14 +109,7 @@ def draw_all(tr: Traces, spec: MetricSpec, out_dir: str | Path, title: str = "")
     if len(tr.vs_t):
         ax.plot(tr.vs_t, -tr.vs_pos[:, 2], color="tab:green", lw=0.7, alpha=0.7, label="height (estimate)")
     ax.axhline(spec.flight_height_m, color="r", ls=":", lw=1, label="wanted")
-    _follow_line(ax, tr)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("height (m)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
-    ax.set_title("Flight height" + suffix)
-    _save(fig, out / "fig21_height.png")
-    written.append(out / "fig21_height.png")
+    written.append(_finish_series(fig, ax, tr, "height (m)", "Flight height" + suffix, out / "fig21_height.png", "lower right"))
 
     # Fig. 22: true vs estimated target
     fig, ax = plt.subplots(figsize=(7, 5))
