@@ -36,6 +36,11 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     nominal_dt_s: Annotated[float, _m("loop period used for the integral term of the first sample (no previous stamp), s", gt=0.0, le=1.0)] = 0.1
     integral_latch_m: Annotated[float, _m("integral switched on the first time |d| <= this, m; null: always on", ge=0.0, le=10.0)] | None = None
     heading_every_n: Annotated[int, _m("use the AoA for the bearing every n-th control step (else theta = yaw); 1: every step", ge=1, le=100)] = 1
+    # --- the uwbf law's own constants (controller uwbf only; null: the law's default, see controllers/uwbf.py) ---
+    max_accel_m_s2: Annotated[float, _m("uwbf: limit on the change of the commanded horizontal velocity, m/s^2; null: 5", gt=0.0, le=100.0)] | None = None
+    ff_gain: Annotated[float, _m("uwbf: feed-forward multiple of the tracked target velocity (> 1 makes up PX4's velocity deficit); null: 1", ge=0.0, le=3.0)] | None = None
+    lead_s: Annotated[float, _m("uwbf: the stand-off point is taken from the target predicted this far ahead, s; null: 0", ge=0.0, le=2.0)] | None = None
+    radial_ki: Annotated[float, _m("uwbf: integral gain on the range error along the line of sight, (m/s)/(m s); null: 0 (off)", ge=0.0, le=20.0)] | None = None
     takeoff_tolerance_m: Annotated[float, _m("take-off done when |height - flight_height| <= this, m", gt=0.0, le=5.0)] = 0.05
     takeoff_timeout_s: Annotated[float, _m("land when the take-off height is not reached within this, s", gt=0.0, le=600.0)] = 30.0
     # --- mounting of the UWB module -------------------------------------------------------------------------

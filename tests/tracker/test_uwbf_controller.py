@@ -120,3 +120,37 @@ def test_jump_of_own_position_estimate_is_not_a_range_error():
     t = 3.0
     cmd = c.on_measurement(meas(t, tgt, (2.5, 0.0), 0.0, 30), state(3.0, 0.0, t=t), t)  # estimate jumped +0.5 m
     assert abs(cmd.vx_m_s) < 0.25 < c.config.kp * 0.5
+
+
+def _follow_a_slow_vehicle(ctrl, steps=400):
+    """The target walks north at 1 m/s; the vehicle delivers only 70 % of the commanded velocity (PX4's
+    response before its slow integral, shared/reference/px4-sih-response.md). Returns the mean range error over
+    the last 10 s, m (+: too far)."""
+    d, v, errs = np.zeros(2), np.zeros(2), []
+    for k in range(steps):
+        t = 0.1 * k
+        tgt = (1.5 + 1.0 * t, 0.0)
+        cmd = ctrl.on_measurement(meas(t, tgt, tuple(d), 0.0, k), state(*d, vx=v[0], vy=v[1], t=t), t)
+        if cmd is not None:
+            v = 0.7 * np.array([cmd.vx_m_s, cmd.vy_m_s])
+        d = d + 0.1 * v
+        errs.append(math.hypot(tgt[0] - d[0], tgt[1] - d[1]) - 1.5)
+    return float(np.mean(errs[-100:]))
+
+
+def test_radial_integral_and_feed_forward_gain_remove_a_velocity_deficit():
+    lag = _follow_a_slow_vehicle(make_controller("uwbf", cfg(ki=0.0)))
+    assert lag > 0.2  # a PD with feed-forward of the target velocity trails a vehicle that under-delivers
+    with_integral = _follow_a_slow_vehicle(make_controller("uwbf", cfg(ki=0.0, radial_ki=1.0)))
+    assert abs(with_integral) < 0.25 * lag
+    with_gain = _follow_a_slow_vehicle(make_controller("uwbf", cfg(ki=0.0, ff_gain=1.0 / 0.7)))
+    assert abs(with_gain) < 0.25 * lag
+
+
+def test_law_constants_come_from_the_config_and_zero_is_a_value():
+    c = make_controller("uwbf", cfg(ff_gain=0.0, lead_s=0.3, max_accel_m_s2=12.0))
+    assert c.law["ff_gain"] == 0.0 and c.law["lead_s"] == 0.3 and c.law["max_accel_m_s2"] == 12.0
+    d = make_controller("uwbf", cfg())
+    assert d.law["ff_gain"] == 1.0 and d.law["radial_ki"] == 0.0 and d.law["max_accel_m_s2"] == 5.0  # null: default
+    # no feed-forward at all: the drone trails a walking target by about v / kp
+    assert _follow_a_slow_vehicle(c) > _follow_a_slow_vehicle(d) + 0.3

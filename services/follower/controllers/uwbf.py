@@ -5,7 +5,8 @@ World = local NED, body FRD, rad, m, m/s. Pure (no I/O, no clock: ``now`` is an 
 Each UWB sample updates the tracker (services.follower.tracker) with the vehicle's pose; each sample and each
 10 Hz tick between samples then commands, from the tracker's prediction at ``now``:
 
-* stand-off point  p_sp = p_t + D u,  u = unit vector from the target to the drone (line of sight),
+* stand-off point  p_sp = p_t + lead_s v_t + D u,  u = unit vector from the target to the drone (line of sight;
+                   lead_s: the target predicted ahead by the vehicle's lag, 0 by default),
                    blended toward "behind the target's velocity" as the target walks (full at 4 m/s), only
                    while the drone is already on the back half: a drone that drifted to the side of the
                    path (a GPS estimate jump) is pulled back behind, so a turn toward that side does not
@@ -13,11 +14,15 @@ Each UWB sample updates the tracker (services.follower.tracker) with the vehicle
 * error            e = p_sp - p_drone, its radial part replaced by D - rho, rho the MEASURED planar range
                    (eq. 3) carried forward by the relative velocity: relative, so a jump of the drone's own
                    position estimate (GPS) does not look like a range error;
-* velocity         v = v_ff + Kp e + Ki int(e) + Kd (v_ff - v_drone), v_ff = the target's tracked velocity
-                   weighted by the tracker's confidence in it (s^2 / (s^2 + var)); inside the following
-                   distance its component toward the target fades out (none at min_distance_m);
+* velocity         v = v_ff + Kp e + Ki int(e) + Kd (v_ff - v_drone) + Kr int(e . u) u,
+                   v_ff = ff_gain x the target's tracked velocity weighted by the tracker's confidence in it
+                   (s^2 / (s^2 + var)); inside the following distance its component toward the target fades
+                   out (none at min_distance_m). ff_gain > 1 and the radial integral Kr (``radial_ki``, clamped
+                   to ``radial_integral_limit_m_s``, never reset: the line of sight does not turn with the
+                   target's path) make up PX4's velocity deficit (the SIH-calibrated vehicle reaches ~70 % of a
+                   commanded speed before its slow integral: shared/reference/px4-sih-response.md);
 * yaw              toward the target (bearing of the tracked target from the drone), 3 deg dead band;
-* limits           |v| <= max_speed_m_s, |dv/dt| <= 5 m/s^2 (braking 3x harder), no approach inside
+* limits           |v| <= max_speed_m_s, |dv/dt| <= max_accel_m_s2 (5 m/s^2 by default, braking 3x harder), no approach inside
                    min_distance_m (the core applies its own limits on top).
 
 Why the line of sight and not "behind the target's velocity": on the line of sight the stand-off point
@@ -64,6 +69,10 @@ LAW_DEFAULTS = {
     "brake_factor": 3.0,  # the acceleration limit times this when the commanded speed decreases
     "report_after_updates": 5,  # publish the target estimate from this many samples after a (re)start
     "radial_from_range": 1.0,  # weight of the measured planar range in the radial error (0: tracker only)
+    "ff_gain": 1.0,  # feed-forward multiple of the tracked target velocity (> 1: makes up the vehicle's velocity deficit)
+    "lead_s": 0.0,  # the stand-off point is taken from the target predicted this far ahead, s (the vehicle's lag)
+    "radial_ki": 0.0,  # integral gain on the range error along the line of sight, (m/s)/(m s) (no reset at turns)
+    "radial_integral_limit_m_s": 0.5,  # |radial_ki * its integral| at most this, m/s
 }
 # What the tracker must know about the sensor: how the angle is formed (array / planar) and the
 # firmware's moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default).
@@ -117,7 +126,7 @@ class UwbfController:
 
     def __init__(self, config: FollowerConfig) -> None:
         self.config = config
-        self.law = {k: float(getattr(config, k, None) or v) for k, v in LAW_DEFAULTS.items()}
+        self.law = {k: float(v if getattr(config, k, None) is None else getattr(config, k)) for k, v in LAW_DEFAULTS.items()}
         self.tracker = TargetTracker(_tracker_params(config), _load_calibration(config.calibration_file))
         self.reset()
 
@@ -131,6 +140,7 @@ class UwbfController:
         self._v_ff_prev: np.ndarray | None = None
         self._rho_meas: float | None = None
         self._rho_stamp: float | None = None
+        self._radial_integral = 0.0
 
     def on_measurement(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> ControlCommand | None:
         c = self.config
@@ -179,7 +189,8 @@ class UwbfController:
                 nb = float(np.hypot(b[0], b[1]))
                 if nb > 1e-6:
                     u_sp = b / nb
-        p_sp = p_t + c.following_distance_m * u_sp
+        lead = self.law["lead_s"]
+        p_sp = p_t + lead * v_t + c.following_distance_m * u_sp
         e = p_sp - p_d
         # the radial part from the measured planar range (relative, immune to jumps of the drone's own
         # position estimate, e.g. GPS), carried forward by the relative velocity since its stamp
@@ -202,7 +213,7 @@ class UwbfController:
         # a velocity estimate within its own noise is not fed forward (it would excite the yaw/estimate loop)
         pv = float(cov[2, 2] + cov[3, 3]) * self.law["ff_caution"]
         k_ff = speed_t**2 / (speed_t**2 + pv) if speed_t > 0 else 0.0
-        v_ff = k_ff * v_t
+        v_ff = self.law["ff_gain"] * k_ff * v_t
         tau = self.law["ff_tau_s"]
         if tau > 0:  # first-order low-pass of the feed-forward (the estimate's velocity is its noisiest part)
             if self._v_ff_prev is None:
@@ -221,6 +232,14 @@ class UwbfController:
                 f = min(1.0, (c.following_distance_m - dist_used) / (c.following_distance_m - c.min_distance_m))
                 v_ff = v_ff - f * a_t * toward
         v_pd = c.kp * e + c.kd * (v_ff - v_d)
+        # integral of the range error along the line of sight: a steady stand-off bias (the vehicle's velocity
+        # deficit on curves) in the one direction that does not turn with the target
+        rki = self.law["radial_ki"]
+        if rki > 0 and dt > 0 and dist > 1e-3:
+            self._radial_integral += float(e @ u) * dt
+            rl = self.law["radial_integral_limit_m_s"] / rki
+            self._radial_integral = min(max(self._radial_integral, -rl), rl)
+            v_pd = v_pd + rki * self._radial_integral * u
         v_i = c.ki * self._integral
         v = v_ff + v_pd + v_i
         saturated = float(np.hypot(v[0], v[1])) > c.max_speed_m_s
