@@ -1,13 +1,15 @@
-"""`uwbf tune --scenario NAME --controller paper|uwbf [--seeds N] [--holdout-seeds M] [--out preset.toml]`.
+"""`uwbf tune --scenario NAME --controller paper|uwbf [--config PRESET] [--params kp,kd,ki,...] [--seeds N] [--holdout-seeds M] [--out preset.toml]`.
 
-Searches the controller's gains (kp, kd, ki) over seeded lockstep runs (sim.evaluate.run_scenario), checks
+Searches the controller's gains (kp, kd, ki by default; ``--params`` names any numeric FollowerConfig fields, e.g.
+the uwbf law's ff_gain, lead_s, radial_ki, max_accel_m_s2) over seeded lockstep runs (sim.evaluate.run_scenario), checks
 the best candidate on seeds it was not tuned on, and writes a follower configuration preset (TOML, flat
 FollowerConfig keys). The cost of a run (lower is better, m):
 
     range_err_rms_m + loc_err_rms_m + 0.5 (1 - aoa_within_15deg_frac) + 2 land_events + 0.5 hover_events
 
 (a run that never follows costs 10). The search: the scenario's own gains, then ``--candidates - 1``
-log-uniform samples around them (factor 1/3..3 each, seeded, reproducible).
+log-uniform samples around them (factor 1/3..3 each, seeded, reproducible). A field that is null in the base
+config starts from the law's default (services.follower.controllers.uwbf.LAW_DEFAULTS); a base of 0 from 0.1.
 """
 
 from __future__ import annotations
@@ -35,8 +37,9 @@ def run_cost(metrics: dict) -> float:
     return c if math.isfinite(c) else NEVER_FOLLOWED_COST
 
 
-def evaluate_gains(scenario: str, controller: str, gains: dict, seeds: list[int], duration_s: float | None = None) -> dict:
-    """Mean and worst cost of ``gains`` over ``seeds``, with the per-seed metrics that matter."""
+def evaluate_gains(scenario, controller: str, gains: dict, seeds: list[int], duration_s: float | None = None) -> dict:
+    """Mean and worst cost of ``gains`` over ``seeds`` (scenario: a name or a resolved Scenario), with the
+    per-seed metrics that matter."""
     from sim.evaluate import run_scenario
 
     costs, rows = [], []
@@ -52,7 +55,7 @@ def candidates(base: dict, n: int, rng: np.random.Generator) -> list[dict]:
     out = [dict(base)]
     for _ in range(max(0, n - 1)):
         c = {}
-        for g in GAINS:
+        for g in base:
             b = base[g] if base[g] > 0 else 0.1
             c[g] = round(float(b * math.exp(rng.uniform(math.log(1 / 3), math.log(3)))), 3)
         out.append(c)
@@ -78,26 +81,56 @@ def preset_toml(config, name: str, comment: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def tune(scenario: str, controller: str, seeds: int = 2, holdout_seeds: int = 2, n_candidates: int = 8, search_seed: int = 0, duration_s: float | None = None) -> dict:
+def base_values(config, params: tuple[str, ...]) -> dict[str, float]:
+    """The starting value of each tuned field: the config's, or the uwbf law's default where it is null."""
+    from services.follower.controllers.uwbf import LAW_DEFAULTS
+
+    known = set(config.__struct_fields__)
+    out = {}
+    for g in params:
+        if g not in known:
+            raise ValueError(f"setting `params`: unknown config field `{g}`")
+        v = getattr(config, g)
+        if v is None:
+            if g not in LAW_DEFAULTS:
+                raise ValueError(f"setting `params`: config field `{g}` is null and has no law default")
+            v = LAW_DEFAULTS[g]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"setting `params`: config field `{g}` is not numeric")
+        out[g] = float(v)
+    return out
+
+
+def tune(
+    scenario: str,
+    controller: str,
+    seeds: int = 2,
+    holdout_seeds: int = 2,
+    n_candidates: int = 8,
+    search_seed: int = 0,
+    duration_s: float | None = None,
+    config: str | None = None,
+    params: tuple[str, ...] = GAINS,
+) -> dict:
     """The whole search; returns the best gains, the tuning and hold-out results and the config to write."""
     from sim.evaluate import resolve
     from sim.world import follower_config
 
-    sc = resolve(scenario, controller=controller)
+    sc = resolve(scenario, controller=controller, config=config)
     base_cfg = follower_config(sc)
-    base = {g: float(getattr(base_cfg, g)) for g in GAINS}
+    base = base_values(base_cfg, tuple(params))
     first = int(sc.seed)
     tune_seeds = list(range(first, first + seeds))
     hold_seeds = list(range(first + 1000, first + 1000 + holdout_seeds))
     rng = np.random.default_rng(search_seed)
-    results = [evaluate_gains(scenario, controller, c, tune_seeds, duration_s) for c in candidates(base, n_candidates, rng)]
+    results = [evaluate_gains(sc, controller, c, tune_seeds, duration_s) for c in candidates(base, n_candidates, rng)]
     results.sort(key=lambda r: r["cost_mean"])
     best = results[0]
     holdout = {}
     if holdout_seeds > 0:
         holdout = {
-            "best": evaluate_gains(scenario, controller, best["gains"], hold_seeds, duration_s),
-            "base": evaluate_gains(scenario, controller, base, hold_seeds, duration_s),
+            "best": evaluate_gains(sc, controller, best["gains"], hold_seeds, duration_s),
+            "base": evaluate_gains(sc, controller, base, hold_seeds, duration_s),
         }
     cfg = base_cfg.with_overrides(best["gains"])
     return {"scenario": scenario, "controller": controller, "base": base, "best": best, "tried": results, "holdout": holdout, "config": cfg}
@@ -107,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="uwbf tune", description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper-sim", help="scenario name or .toml path")
     ap.add_argument("--controller", default="uwbf", choices=["paper", "uwbf"])
+    ap.add_argument("--config", default=None, help="base follower preset name or TOML path (default: the scenario's)")
+    ap.add_argument("--params", default=",".join(GAINS), help="comma-separated config fields to search (default kp,kd,ki)")
     ap.add_argument("--seeds", type=int, default=2, help="seeds tuned on (the scenario's seed and the next ones)")
     ap.add_argument("--holdout-seeds", type=int, default=2, help="seeds for the check (seed + 1000 ...), never tuned on")
     ap.add_argument("--candidates", type=int, default=8, help="gain sets tried (the scenario's own first)")
@@ -123,7 +158,10 @@ def main(argv: list[str] | None = None) -> int:
         print("uwbf tune: setting `holdout_seeds` (--holdout-seeds) must be >= 0", file=sys.stderr)
         return 2
     try:
-        res = tune(args.scenario, args.controller, args.seeds, args.holdout_seeds, args.candidates, args.search_seed, args.duration)
+        params = tuple(p.strip() for p in args.params.split(",") if p.strip())
+        if not params:
+            raise ValueError("setting `params` (--params): name at least one config field")
+        res = tune(args.scenario, args.controller, args.seeds, args.holdout_seeds, args.candidates, args.search_seed, args.duration, args.config, params)
     except ValueError as exc:  # ScenarioError and config errors are ValueErrors naming the setting
         print(f"uwbf tune: {exc}", file=sys.stderr)
         return 2
@@ -148,7 +186,9 @@ def main(argv: list[str] | None = None) -> int:
             out = PRESETS_DIR / f"{args.out}.toml"
         name = out.stem
         comment = (
-            f"Tuned by `uwbf tune --scenario {res['scenario']} --controller {res['controller']}` on seeds {best['seeds']}\n"
+            f"Tuned by `uwbf tune --scenario {res['scenario']} --controller {res['controller']}"
+            + (f" --config {args.config}" if args.config else "")
+            + f" --params {','.join(params)}` on seeds {best['seeds']}\n"
             f"tuning cost {best['cost_mean']:.3f}"
             + (f"; hold-out seeds {summary['holdout_seeds']}: {summary['holdout_cost_best']:.3f} (base gains {summary['holdout_cost_base']:.3f})" if res["holdout"] else "")
         )

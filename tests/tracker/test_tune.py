@@ -47,3 +47,22 @@ def test_tiny_tune_writes_a_valid_preset(tmp_path):
 def test_bad_setting_exits_2():
     p = subprocess.run(uwbf_cmd("tune", "--seeds", "0"), cwd=REPO, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "seeds" in p.stderr
+
+
+def test_params_name_any_numeric_field_and_null_starts_from_the_law_default():
+    from services.follower.controllers.uwbf import LAW_DEFAULTS
+    from services.follower.config import load_preset
+    from sim.evaluate.tune import base_values
+
+    cfg = load_preset("uwbf-sim")
+    base = base_values(cfg, ("kp", "ff_gain", "max_accel_m_s2"))
+    assert base == {"kp": cfg.kp, "ff_gain": LAW_DEFAULTS["ff_gain"], "max_accel_m_s2": LAW_DEFAULTS["max_accel_m_s2"]}
+    tuned = load_preset("uwbf-sim-tuned")
+    assert base_values(tuned, ("ff_gain",)) == {"ff_gain": tuned.ff_gain}  # a value in the preset wins
+
+
+def test_unknown_or_non_numeric_param_exits_2_naming_it():
+    p = subprocess.run(uwbf_cmd("tune", "--params", "kp,warp_drive"), cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "warp_drive" in p.stderr
+    p = subprocess.run(uwbf_cmd("tune", "--params", "tracker_aoa_geometry"), cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "tracker_aoa_geometry" in p.stderr and "numeric" in p.stderr
