@@ -50,14 +50,38 @@ def evaluate_gains(scenario, controller: str, gains: dict, seeds: list[int], dur
     return {"gains": dict(gains), "cost_mean": float(np.mean(costs)), "cost_worst": float(np.max(costs)), "seeds": seeds, "runs": rows}
 
 
-def candidates(base: dict, n: int, rng: np.random.Generator) -> list[dict]:
-    """The base gains, then n - 1 log-uniform perturbations (x 1/3 .. 3 per gain), rounded to 3 digits."""
+def field_bounds(name: str) -> tuple[float, float]:
+    """The (lowest, highest) value FollowerConfig accepts for a numeric field (its ge/gt, le/lt; open: +-inf)."""
+    import msgspec
+
+    from services.follower.config import FollowerConfig
+
+    for f in msgspec.inspect.type_info(FollowerConfig).fields:
+        if f.name != name:
+            continue
+        types = f.type.types if isinstance(f.type, msgspec.inspect.UnionType) else (f.type,)
+        for t in types:
+            if isinstance(t, msgspec.inspect.Metadata):
+                t = t.type
+            if isinstance(t, (msgspec.inspect.FloatType, msgspec.inspect.IntType)):
+                lo = t.ge if t.ge is not None else (t.gt + 1e-3 if t.gt is not None else -math.inf)
+                hi = t.le if t.le is not None else (t.lt - 1e-3 if t.lt is not None else math.inf)
+                return float(lo), float(hi)
+    return -math.inf, math.inf
+
+
+def candidates(base: dict, n: int, rng: np.random.Generator, bounds: dict | None = None) -> list[dict]:
+    """The base gains, then n - 1 log-uniform perturbations (x 1/3 .. 3 per gain), rounded to 3 digits and
+    clipped to ``bounds`` (name -> (lo, hi)) where given, so every candidate is a valid config."""
     out = [dict(base)]
     for _ in range(max(0, n - 1)):
         c = {}
         for g in base:
             b = base[g] if base[g] > 0 else 0.1
-            c[g] = round(float(b * math.exp(rng.uniform(math.log(1 / 3), math.log(3)))), 3)
+            v = round(float(b * math.exp(rng.uniform(math.log(1 / 3), math.log(3)))), 3)
+            if bounds and g in bounds:
+                v = min(max(v, bounds[g][0]), bounds[g][1])
+            c[g] = v
         out.append(c)
     return out
 
@@ -123,7 +147,7 @@ def tune(
     tune_seeds = list(range(first, first + seeds))
     hold_seeds = list(range(first + 1000, first + 1000 + holdout_seeds))
     rng = np.random.default_rng(search_seed)
-    results = [evaluate_gains(sc, controller, c, tune_seeds, duration_s) for c in candidates(base, n_candidates, rng)]
+    results = [evaluate_gains(sc, controller, c, tune_seeds, duration_s) for c in candidates(base, n_candidates, rng, {g: field_bounds(g) for g in base})]
     results.sort(key=lambda r: r["cost_mean"])
     best = results[0]
     holdout = {}

@@ -66,3 +66,17 @@ def test_unknown_or_non_numeric_param_exits_2_naming_it():
     assert p.returncode == 2 and "warp_drive" in p.stderr
     p = subprocess.run(uwbf_cmd("tune", "--params", "tracker_aoa_geometry"), cwd=REPO, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "tracker_aoa_geometry" in p.stderr and "numeric" in p.stderr
+
+
+def test_candidates_stay_inside_the_config_bounds():
+    import numpy as np
+
+    from services.follower.config import load_preset
+    from sim.evaluate.tune import field_bounds
+
+    assert field_bounds("ff_gain") == (0.0, 3.0) and field_bounds("kp") == (0.0, 100.0)
+    base = {"ff_gain": 2.5, "kp": 1.0}
+    cs = candidates(base, 40, np.random.default_rng(1), {g: field_bounds(g) for g in base})
+    assert max(c["ff_gain"] for c in cs) == 3.0  # 2.5 x up to 3 would leave the field's range: clipped
+    for c in cs:  # every candidate is a config the follower accepts
+        load_preset("uwbf-sim-tuned").with_overrides(c)
