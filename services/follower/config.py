@@ -56,6 +56,7 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     tracker_imm_high_factor: Annotated[float, _m("tracker IMM: the manoeuvre mode's acceleration-noise multiple of the constant-velocity mode; null: the controller's default (30)", ge=1.0, le=1000.0)] | None = None
     tracker_imm_p_enter: Annotated[float, _m("tracker IMM: per-sample probability of entering the manoeuvre mode; null: default (0.002)", gt=0.0, lt=1.0)] | None = None
     tracker_imm_p_leave: Annotated[float, _m("tracker IMM: per-sample probability of leaving the manoeuvre mode; null: default (0.3)", gt=0.0, lt=1.0)] | None = None
+    tracker_height_sigma_m: Annotated[float, _m("tracker: std of the drone's height-estimate error (GPS/baro walk), m; the expected slant range includes it; null: 0 (a known height: mocap)", ge=0.0, le=5.0)] | None = None
     # --- safety ---------------------------------------------------------------------------------------------
     max_speed_m_s: Annotated[float, _m("maximum commanded horizontal speed, m/s (direction kept)", gt=0.0, le=20.0)] = 3.0
     max_yaw_rate_rad_s: Annotated[float, _m("maximum rate of change of the yaw setpoint, rad/s (below PX4 MC_YAWRATE_MAX 200 deg/s)", gt=0.0, le=20.0)] = 3.0

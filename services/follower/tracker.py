@@ -82,6 +82,10 @@ class TrackerParams:
     imm_high_factor: float | None = None
     imm_p_enter: float = 0.02  # per-sample probability CV -> manoeuvre
     imm_p_leave: float = 0.2  # per-sample probability manoeuvre -> CV
+    # std of the height difference tag - antenna that the drone's height ESTIMATE does not know (a GPS/baro
+    # estimate walks by decimetres): the expected slant range is then sqrt(planar^2 + dz^2 + sigma^2), which
+    # removes the mean of the planar range's bias (the walk always lengthens the slant range). 0: a known height
+    height_sigma_m: float = 0.0
 
     def validate(self) -> None:
         checks = {
@@ -96,6 +100,7 @@ class TrackerParams:
             "imm_high_factor": self.imm_high_factor is None or self.imm_high_factor > 1.0,
             "imm_p_enter": 0.0 < self.imm_p_enter < 1.0,
             "imm_p_leave": 0.0 < self.imm_p_leave < 1.0,
+            "height_sigma_m": self.height_sigma_m >= 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -371,7 +376,7 @@ class TargetTracker:
 
     def _h_range(self, frame: _Frame) -> tuple[float, np.ndarray]:
         d = np.array([self.x[0], self.x[1], self.tag_z_ned]) - frame.antenna_ned
-        r = float(np.linalg.norm(d))
+        r = math.sqrt(float(d @ d) + self.params.height_sigma_m**2)
         h = np.zeros(self._dim)
         if r > 1e-6:
             h[0:2] = d[:2] / r

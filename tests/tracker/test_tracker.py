@@ -184,3 +184,32 @@ def test_soft_manoeuvre_detection_widens_after_a_surprising_but_accepted_sample(
         assert res.kind == "joint" and 6.0 < res.nis < 13.8
         covs[mn] = np.trace(tr.estimate(t)[2][:2, :2])
     assert covs[6.0] > 2.0 * covs[None]
+
+
+def test_height_sigma_removes_the_mean_bias_of_an_unknown_height_error():
+    """The drone's height estimate walks (GPS/baro): the true tag - antenna height difference dz is +-0.3 m
+    while the tracker believes 0, so the slant range is always longer than the planar one and a filter that
+    projects with dz = 0 puts the target too far away by ~E[dz^2] / (2 rho). ``height_sigma_m`` = the walk's
+    std takes that mean out."""
+    bias = {}
+    for hs in (0.0, 0.3):
+        rng = np.random.default_rng(7)
+        errs = []
+        for run in range(40):
+            dz = float(rng.normal(0.0, 0.3))  # this run's height-estimate error
+            tr = TargetTracker(TrackerParams(average_n=1, aoa_geometry="planar", tag_height_m=2.0, antenna_height_m=0.0,
+                                             accel_psd_m2_s3=0.05, height_sigma_m=hs))
+            for k in range(60):  # drone estimate at 2 m, the tag at 2 m: the tracker assumes dz = 0
+                r = math.hypot(1.5, dz) + rng.normal(0, 0.02)
+                tr.update(0.1 * k, r, rng.normal(0, math.radians(2.0)), (0.0, 0.0, -2.0), 0.0)
+            errs.append(float(tr.estimate()[0][0]) - 1.5)
+        bias[hs] = float(np.mean(errs))
+    assert bias[0.0] > 0.02  # ~0.09 / 3 = 0.03 m too far
+    assert abs(bias[0.3]) < 0.4 * bias[0.0]
+    TrackerParams(height_sigma_m=0.0).validate()
+    try:
+        TrackerParams(height_sigma_m=-0.1).validate()
+    except ValueError as exc:
+        assert "height_sigma_m" in str(exc)
+    else:
+        raise AssertionError("a negative height_sigma_m was accepted")
