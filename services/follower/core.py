@@ -149,6 +149,8 @@ class FollowerCore:
             cmd = self.controller.on_measurement(m, self.vehicle, now)
             if cmd is not None:
                 self._apply(cmd, now)
+        elif self.mode == "takeoff" and self._vehicle_fresh(now):
+            self.controller.observe(m, self.vehicle, now)  # estimators settle while climbing; no command
         return self._out
 
     def on_vehicle_state(self, msg: VehicleState, now: float) -> FollowerOutput:

@@ -529,3 +529,20 @@ def test_deterministic():
     b = _script(Rig())
     assert len(a) == len(b) > 100
     assert a == b
+
+
+def test_uwbf_tracker_settles_during_takeoff_without_commanding():
+    """The samples that arrive while climbing feed the uwbf tracker (controller.observe), so following starts
+    on a settled estimate; the take-off setpoints stay a pure climb."""
+    from services.follower.core import FollowerCore
+
+    rig = Rig(preset="uwbf-sim")
+    rig.core = FollowerCore(rig.config, "uwbf", True)
+    rig.state()
+    rig.uwb()
+    rig.run_until("takeoff")
+    rig.run_until("follow")
+    tracker = rig.core.controller.tracker
+    assert tracker.initialized and tracker.updates_since_init >= 3  # it ran while climbing
+    takeoff_sps = [sp for sp in rig.setpoints() if sp.stamp < rig.t]
+    assert takeoff_sps and all(_is_hover(sp, -2.0, 0.0) for sp in takeoff_sps)

@@ -60,3 +60,7 @@ class Controller(Protocol):
 
     def on_tick(self, vehicle: VehicleState, now: float) -> ControlCommand | None:
         """Between samples (10 Hz tick); None: keep the last command."""
+
+    def observe(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> None:
+        """A NEW valid measurement while not following (take-off): update the estimators, command nothing,
+        so the first follow command rests on a settled estimate."""

@@ -85,6 +85,9 @@ class PaperController:
         self._integral_on = self.config.integral_latch_m is None
         self._steps = 0
 
+    def observe(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> None:
+        """The paper's law has no estimator: nothing to warm up."""
+
     def on_tick(self, vehicle: VehicleState, now: float) -> ControlCommand | None:
         return None  # the paper's law acts on measurements only
 

@@ -39,7 +39,7 @@ following the prediction; the core hovers after ``hover_after_s`` and lands afte
 uwbf presets give a longer predict phase: 1.5 s, then hover, land at 4 s).
 
 Tracker settings: TRACKER_DEFAULTS (the real device: array angle, PAVRG 10), then the FollowerConfig
-fields ``tracker_aoa_geometry``, ``tracker_average_n``, ``tracker_aoa_sigma_deg``, ``tracker_accel_psd_m2_s3``
+fields ``tracker_aoa_geometry``, ``tracker_average_n``, ``tracker_aoa_sigma_deg``, ``tracker_accel_psd_m2_s3``, ``tracker_height_sigma_m``, ``tracker_imm_*``
 (the simulation scenarios set planar / 1 to match their sensor); tag and antenna heights, and
 ``calibration_file``, always come from the config. The tracker must match the sensor: a moving-average
 sensor read as white makes the heading loop unstable (the lagged angle follows the drone's own yaw).
@@ -157,6 +157,13 @@ class UwbfController:
         if cmd is not None:
             cmd.status["aoa_rad"] = m.aoa_rad
         return cmd
+
+    def observe(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> None:
+        """During the take-off: the tracker runs on the sample (the law's memory stays untouched), so the target
+        estimate has settled when following starts instead of resting on a handful of samples then."""
+        self.tracker.update(
+            m.stamp, m.range_m, m.aoa_rad, (vehicle.x_m, vehicle.y_m, vehicle.z_m), vehicle.yaw_rad, vehicle.roll_rad, vehicle.pitch_rad
+        )
 
     def on_tick(self, vehicle: VehicleState, now: float) -> ControlCommand | None:
         return self._command(vehicle, now)
