@@ -8,7 +8,9 @@ beside the paper's raw method on the same rows. Frames: PX4 local NED for the dr
 exactly as the paper's plotting script did.
 
 Calibration of the reported flight comes from the characterization data (CH5 static placements) or from
-the OTHER flight (its measured-vs-mocap AoA and range), never from the flight itself.
+the OTHER flight (its measured-vs-mocap AoA and range), never from the flight itself. With the other flight,
+the form of the AoA bias model and the tracker's AoA sigma / process noise are chosen by time-blocked
+cross-validation INSIDE the other flight (sim/evaluate/flight_fit.py), then refitted on all of it.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from services.follower.tracker import TargetTracker, TrackerParams
+from sim.evaluate import flight_fit
 
 FIRST_ROW = 15  # the logger's start-up zeros end here
 LAST_ROW = 1200  # the paper's plots end at t = 120 s (exclusive, as their script's slice)
@@ -366,6 +369,14 @@ def write_report(results: dict, out: Path, figures: list[Path]) -> Path:
         m = v["tracker"]
         lines.append(f"| tracker | {name} | {_fmt(m['rms_m'])} | {_fmt(m['max_x_m'])} | {_fmt(m['max_y_m'])} |")
     lines += ["", f"Reported tracker (the `tracker` key of --json): calibration `{results['reported']}`.", ""]
+    sel = results.get("selection")
+    if sel:
+        lines += [
+            f"Other-flight calibration chosen by cross-validation inside {sel['fitted_on']} only: AoA bias degree "
+            f"{sel['aoa_degree']} in angle, {sel['range_degree']} in range; tracker AoA sigma {sel['aoa_sigma_deg']} deg, "
+            f"accel psd {sel['accel_psd_m2_s3']} m^2/s^3 (held-out 2-D RMS there {sel['cv_rms_m']:.3f} m).",
+            "",
+        ]
     for p in figures:
         lines.append(f"![{p.stem}]({p.name})")
     path = out / "report.md"
@@ -391,6 +402,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     ap.add_argument("--accel-psd", type=float, default=DEFAULT_PARAMS.accel_psd_m2_s3, help="tracker process noise, m^2/s^3")
     ap.add_argument("--average-n", type=int, default=DEFAULT_PARAMS.average_n, help="firmware PAVRG the tracker models")
+    ap.add_argument("--no-select", action="store_true",
+                    help="other-flight calibration: a constant AoA/range offset and the fixed tracker settings "
+                         "(--accel-psd, 6 deg), instead of choosing the model form and settings by cross-validation "
+                         "inside the other flight")
     args = ap.parse_args(argv)
 
     from services.uwb_driver.calibration import Calibration, CalibrationError
@@ -404,40 +419,65 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         flight = load_flight(d)
-        variants: dict[str, object] = {}
+        variants: dict[str, tuple[object, TrackerParams]] = {}
+        selection: dict | None = None
         reported = "none"
+
+        def from_other(other_dir: Path) -> tuple[object, TrackerParams]:
+            nonlocal selection
+            other = load_flight(other_dir)
+            try:
+                flight_fit.check_other_flight(flight, other)
+            except ValueError as exc:
+                raise FlightError(f"--calibrate-from must be another flight, never the reported one: {exc}") from None
+            if args.no_select:
+                return calibration_from_flight(other, params.average_n), params
+            model, p, best, scores = flight_fit.select_flight_calibration(other, base=params)
+            selection = {
+                "fitted_on": other.name,
+                "aoa_degree": best.aoa_degree,
+                "range_degree": best.range_degree,
+                "ridge": best.ridge,
+                "aoa_sigma_deg": best.aoa_sigma_deg,
+                "accel_psd_m2_s3": best.accel_psd_m2_s3,
+                "cv_rms_m": scores[0][1],
+                "aoa_coef_rad": list(model.coef_rad),
+                "range_bias_m": model.range_bias_m,
+            }
+            return model, p
+
         if args.calibration:
-            variants["file"] = Calibration.load(args.calibration)
+            variants["file"] = (Calibration.load(args.calibration), params)
             reported = "file"
         elif args.calibrate_from:
             if Path(args.calibrate_from).resolve() == d.resolve():
                 print("uwbf replay-flight: --calibrate-from must be another flight, never the reported one", file=sys.stderr)
                 return 2
-            variants["other-flight"] = calibration_from_flight(load_flight(args.calibrate_from), params.average_n)
+            variants["other-flight"] = from_other(Path(args.calibrate_from))
             reported = "other-flight"
         elif args.characterization:
-            variants["characterization"] = calibration_from_characterization(args.characterization)
+            variants["characterization"] = (calibration_from_characterization(args.characterization), params)
             reported = "characterization"
         elif not args.no_calibration:
             # default: report both calibration sources when they can be found beside the flight
             other = _other_flight(d)
             if other is not None:
-                variants["other-flight"] = calibration_from_flight(load_flight(other), params.average_n)
+                variants["other-flight"] = from_other(other)
                 reported = "other-flight"
             char = d.parent.parent / "uwb-characterization"
             if char.is_dir():
-                variants["characterization"] = calibration_from_characterization(char)
+                variants["characterization"] = (calibration_from_characterization(char), params)
                 if reported == "none":
                     reported = "characterization"
-        variants["none"] = None
+        variants["none"] = (None, params)
     except (FlightError, CalibrationError, OSError) as exc:
         print(f"uwbf replay-flight: {exc}", file=sys.stderr)
         return 2
 
     results: dict = {"flight": flight.name, "variants": {}}
     base = None
-    for name, cal in variants.items():
-        r = replay(d, cal, params)
+    for name, (cal, p) in variants.items():
+        r = replay(d, cal, p)
         results["variants"][name] = {"tracker": r["tracker"], "tracker_stats": r["tracker_stats"]}
         if name == reported:
             base = r
@@ -445,13 +485,14 @@ def main(argv: list[str] | None = None) -> int:
     results["tracker"] = base["tracker"]
     results["paper_raw"] = base["paper_raw"]
     results["stale_rows_dropped"] = base["stale_rows_dropped"]
+    results["selection"] = selection
 
     if args.out:
         out = Path(args.out)
-        figs = write_figures(base, out, variants.get(reported))
+        figs = write_figures(base, out, variants[reported][0])
         write_report(results, out, figs)
     if args.json:
-        doc = {k: results[k] for k in ("tracker", "paper_raw", "flight", "reported", "stale_rows_dropped")}
+        doc = {k: results[k] for k in ("tracker", "paper_raw", "flight", "reported", "stale_rows_dropped", "selection")}
         doc["variants"] = {k: v["tracker"] for k, v in results["variants"].items()}
         print(json.dumps(doc))
     else:

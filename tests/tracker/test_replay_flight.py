@@ -1,14 +1,20 @@
-"""`uwbf replay-flight` on the paper's two real flights: the raw method's numbers, the tracker, stale rows, JSON."""
+"""`uwbf replay-flight` on the paper's two real flights: the raw method's numbers, the tracker, stale rows, JSON,
+and the other-flight calibration (sim/evaluate/flight_fit.py): its fit, its selection and the rule that it never
+sees the reported flight."""
 
 from __future__ import annotations
 
 import json
+import math
+import shutil
 import subprocess
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from conftest import DATASETS, REPO, uwbf_cmd
+from sim.evaluate import flight_fit as ff
 from sim.evaluate import replay_flight as rf
 
 FLIGHTS = DATASETS / "paper-flights"
@@ -46,21 +52,128 @@ def test_stale_rows_in_the_real_logs(flights):
     assert 50 < s.sum() < 200  # this flight has long runs of republished values
 
 
-@pytest.mark.parametrize("name,other", [(A.name, B.name), (B.name, A.name)])
-def test_tracker_beats_raw_calibrated_from_other_flight(flights, name, other):
+@pytest.fixture(scope="module")
+def selections(flights):
+    """The CLI's other-flight calibration for each reported flight: chosen and fitted on the OTHER flight only."""
+    return {name: ff.select_flight_calibration(flights[other]) for name, other in ((A.name, B.name), (B.name, A.name))}
+
+
+@pytest.mark.parametrize("name", [A.name, B.name])
+def test_tracker_beats_raw_calibrated_from_other_flight(flights, selections, name):
     f = flights[name]
-    cal = rf.calibration_from_flight(flights[other])
+    model, params, best, _ = selections[name]
     raw = rf.error_metrics(rf.paper_raw_estimate(f), f)
-    trk = rf.error_metrics(rf.run_tracker(f, rf.DEFAULT_PARAMS, cal)["est"], f)
-    # honest bound of what it reaches (goal 0.15 m not met: 0.21 / 0.18 m, see the report)
-    assert trk["rms_m"] <= 0.22
+    trk = rf.error_metrics(rf.run_tracker(f, params, model)["est"], f)
+    # honest bound of what it reaches (goal 0.15 m not met: 0.207 / 0.183 m, see the report)
+    assert trk["rms_m"] <= 0.21
     assert trk["rms_m"] < raw["rms_m"] - 0.06
     assert trk["max_y_m"] < raw["max_y_m"]
     assert trk["rows"] == raw["rows"]
 
 
+@pytest.mark.parametrize("name", [A.name, B.name])
+def test_other_flight_bias_model_reduces_the_error_vs_no_calibration(flights, selections, name):
+    f = flights[name]
+    model, params, _, _ = selections[name]
+    none = rf.error_metrics(rf.run_tracker(f, params, None)["est"], f)
+    cal = rf.error_metrics(rf.run_tracker(f, params, model)["est"], f)
+    assert cal["rms_m"] < none["rms_m"] - 0.04
+    # the flights' AoA reads about 5.5 deg too low; the fitted constant says so
+    assert math.radians(4.0) < model.coef_rad[0] < math.radians(7.0)
+
+
+def test_selection_never_sees_the_reported_flight(flights, monkeypatch):
+    seen = set()
+    for fn in ("run_tracker", "true_measurements", "stale_rows", "setup_geometry"):
+        orig = getattr(rf, fn)
+
+        def spy(f, *a, _orig=orig, **k):
+            seen.add(f.name)
+            return _orig(f, *a, **k)
+
+        monkeypatch.setattr(rf, fn, spy)
+    ff.select_flight_calibration(flights[B.name], candidates=ff.CANDIDATES[:2])
+    assert seen == {B.name}
+
+
+def test_check_other_flight_refuses_the_same_logs(flights):
+    a = flights[A.name]
+    with pytest.raises(ValueError, match="another flight"):
+        ff.check_other_flight(a, replace(a, name="renamed-copy"))
+    with pytest.raises(ValueError, match="another flight"):
+        ff.check_other_flight(a, a)
+    ff.check_other_flight(a, flights[B.name])  # a different flight passes
+
+
+def test_block_folds_hold_out_disjoint_blocks():
+    folds = ff.block_folds(15, 1200, 2000, 2)
+    assert [(ev.start, ev.stop) for _, ev in folds] == [(15, 608), (608, 1200)]
+    for fit, ev in folds:
+        assert not fit[ev].any()  # nothing fitted on the evaluated rows
+        assert fit[15:1200].sum() == 1185 - (ev.stop - ev.start)
+        assert not fit[:15].any() and not fit[1200:].any()
+
+
+def _synthetic(n=600, seed=3):
+    rng = np.random.default_rng(seed)
+    ta = rng.uniform(-0.3, 0.3, n)
+    tr = rng.uniform(1.3, 1.9, n)
+    bias = 0.08 - 0.5 * (tr - ff.RANGE_REF_M)  # true - measured, rad: grows as the range shrinks
+    ma = ta - bias + rng.normal(0, 0.01, n)
+    mr = tr + 0.05 + rng.normal(0, 0.01, n)
+    return ma, ta, mr, tr
+
+
+def test_fit_aoa_bias_recovers_a_range_dependent_bias_despite_outliers():
+    ma, ta, mr, tr = _synthetic()
+    ma = ma.copy()
+    ma[::25] += 0.6  # 4 % wild angles (a multipath flip)
+    m = ff.fit_aoa_bias(ma, ta, mr, tr, aoa_degree=0, range_degree=1, ridge=0.0)
+    assert m.range_bias_m == pytest.approx(0.05, abs=0.005)
+    for r in (1.4, 1.5, 1.8):
+        assert m.aoa_correction_rad(r, 0.0) == pytest.approx(0.08 - 0.5 * (r - 0.05 - ff.RANGE_REF_M), abs=0.01)
+    const = ff.fit_aoa_bias(ma, ta, mr, tr)
+    err = lambda mod: np.sqrt(np.mean((mod.aoa_correction_rad(mr, ma) - (ta - ma))[1::25] ** 2))  # noqa: E731
+    assert err(m) < 0.5 * err(const)
+
+
+def test_fit_aoa_bias_ridge_shrinks_slopes_and_support_clamps():
+    ma, ta, mr, tr = _synthetic()
+    free = ff.fit_aoa_bias(ma, ta, mr, tr, range_degree=1, ridge=0.0)
+    stiff = ff.fit_aoa_bias(ma, ta, mr, tr, range_degree=1, ridge=1e4)
+    assert abs(stiff.coef_rad[1]) < 0.05 * abs(free.coef_rad[1])
+    # no extrapolation of the polynomial beyond the measured ranges
+    assert free.aoa_correction_rad(10.0, 0.0) == pytest.approx(free.aoa_correction_rad(free.range_support_m[1], 0.0))
+    r, a = free.correct(1.5, None)
+    assert a is None and r == pytest.approx(1.5 - free.range_bias_m)
+    assert free.correct(1.5, math.radians(80.0))[1] is None
+    assert free.correct(1.5, float("nan"))[1] is None
+
+
+def test_fit_aoa_bias_bad_input_errors():
+    ma, ta, mr, tr = _synthetic()
+    with pytest.raises(ValueError, match="differ in length"):
+        ff.fit_aoa_bias(ma[:-1], ta, mr, tr)
+    with pytest.raises(ValueError, match="usable samples"):
+        ff.fit_aoa_bias(ma[:10], ta[:10], mr[:10], tr[:10])
+    with pytest.raises(ValueError, match="usable samples"):
+        ff.fit_aoa_bias(np.full(len(ma), np.nan), ta, mr, tr)
+    with pytest.raises(ValueError, match="degrees"):
+        ff.fit_aoa_bias(ma, ta, mr, tr, aoa_degree=5)
+    with pytest.raises(ValueError, match="ridge"):
+        ff.fit_aoa_bias(ma, ta, mr, tr, ridge=-1.0)
+
+
 def test_calibrate_from_self_refused(tmp_path):
     p = subprocess.run(uwbf_cmd("replay-flight", str(A), "--calibrate-from", str(A)), cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert "another flight" in p.stderr
+
+
+def test_calibrate_from_a_copy_of_the_reported_flight_refused(tmp_path):
+    copy = tmp_path / "renamed"
+    shutil.copytree(A, copy)
+    p = subprocess.run(uwbf_cmd("replay-flight", str(A), "--calibrate-from", str(copy)), cwd=REPO, capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     assert "another flight" in p.stderr
 
@@ -75,6 +188,8 @@ def test_json_output_and_figures(tmp_path):
         assert all(isinstance(doc[k][x], float) for x in ("rms_m", "max_x_m", "max_y_m"))
     assert abs(doc["paper_raw"]["rms_m"] - 0.26) <= 0.02
     assert doc["tracker"]["rms_m"] < doc["paper_raw"]["rms_m"]
+    assert doc["selection"]["fitted_on"] == A.name
+    assert doc["tracker"]["rms_m"] < doc["variants"]["none"]["rms_m"]
     pngs = sorted(x.name for x in tmp_path.glob("fig*.png"))
     assert len(pngs) == 6 and pngs[0].startswith("fig25")
     assert "| tracker | other-flight |" in (tmp_path / "report.md").read_text()
