@@ -226,6 +226,9 @@ def calibration_from_characterization(root: str | Path, channel: int = 5):
 
 # Selected on a small grid (accel_psd 0.02/0.1/0.5, aoa sigma 3/6/10 deg, average_n 1/10) on flight
 # 2024-05-27T16-30-37 calibrated from 17-13-45; the best on 17-13-45 (3 deg) gives the same figures within 2 mm.
+# That choice looked at the reported flights' errors, so it is used only by --no-select (and as the base whose
+# AoA sigma and accel psd the cross-validation in flight_fit replaces); the reported other-flight numbers use
+# settings chosen inside the calibration flight alone.
 DEFAULT_PARAMS = TrackerParams(
     accel_psd_m2_s3=0.02,
     range_sigma_m=0.04,
