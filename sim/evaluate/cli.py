@@ -1,9 +1,13 @@
-"""`uwbf evaluate --scenario NAME [--seeds N] [--seed S] [--controller C] [--config P] [--sensor S] [--out DIR] [--json]`.
+"""`uwbf evaluate --scenario NAME [--seeds N] [--seed S] [--controller C] [--config P] [--sensor S] [--versus C[:P]] [--out DIR] [--json]`.
 
 Runs the scenario in lockstep in this process for N seeds (S, S+1, ...; default the scenario's seed), writes
 the run folder (metrics.json, report.md, the paper's figures for the first seed) and prints a summary on
 stderr; with ``--json`` prints ONE JSON object on stdout (the summary: each metric {"mean", "worst"}) and
 nothing else there. A bad scenario or setting exits 2 naming it.
+
+``--versus paper`` (or ``uwbf:uwbf-sim-tuned``: controller and preset) also runs that controller on the same seeds
+(the scenario's preset unless one is named; ``--set`` applies to the evaluated controller only): the report gets
+the two side by side with the goals of sim.evaluate.versus, and the JSON summary a "versus" object and "goals".
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ def build_parser(prog: str = "uwbf evaluate") -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=1, help="number of seeds (default 1)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="follower config override (repeatable)")
     p.add_argument("--no-write", action="store_true", help="write no run folder")
+    p.add_argument("--versus", default=None, metavar="CONTROLLER[:CONFIG]", help="also run this controller (and preset) on the same seeds: side-by-side table and goals")
     return p
 
 
@@ -49,37 +54,46 @@ def main(argv: list[str] | None = None) -> int:
         fcfg = follower_config(sc)
         if overrides:
             fcfg.with_overrides(overrides)
+        vsc = None
+        if args.versus:
+            vctrl, _, vcfg = args.versus.partition(":")
+            if vctrl not in ("paper", "uwbf"):
+                raise ValueError(f"setting `versus` (--versus): controller must be paper or uwbf, got {vctrl!r}")
+            vsc = resolve(args.scenario, controller=vctrl, config=vcfg or None, sensor=args.sensor)
+            if args.duration is not None:
+                vsc = vsc.with_overrides(duration_s=args.duration)
+            follower_config(vsc)
     except (ScenarioError, ValueError) as exc:
         print(f"uwbf evaluate: {exc}", file=sys.stderr)
         return 2
     first = sc.seed if args.seed is None else args.seed
-    results = []
     t_wall = time.perf_counter()
-    for k in range(args.seeds):
-        seed = first + k
-        t1 = time.perf_counter()
-        try:
-            r = run_scenario(sc, seed, config_overrides=overrides or None)
-        except ValueError as exc:  # a bad target / sensor / vehicle table
-            print(f"uwbf evaluate: {exc}", file=sys.stderr)
-            return 2
-        dt = time.perf_counter() - t1
-        m = r.metrics
-        print(
-            f"seed {seed}: loc max x {_f(m['loc_err_max_x_m'])} y {_f(m['loc_err_max_y_m'])} rms {_f(m['loc_err_rms_m'])} m, "
-            f"range rms {_f(m['range_err_rms_m'])} m, min sep {_f(m['min_separation_m'])} m, hover {m['hover_events']} land {m['land_events']} "
-            f"({sc.duration_s / dt:.0f}x real time)",
-            file=sys.stderr,
-        )
-        results.append(r)
+    try:
+        results = _run_seeds(sc, first, args.seeds, overrides or None, run_scenario)
+        vresults = _run_seeds(vsc, first, args.seeds, None, run_scenario, label=f"{args.versus}: ") if vsc is not None else None
+    except ValueError as exc:  # a bad target / sensor / vehicle table
+        print(f"uwbf evaluate: {exc}", file=sys.stderr)
+        return 2
     summary = summarize(results)
     summary["scenario"] = sc.name
     summary["controller"] = sc.controller
+    appendix, extra = "", None
+    if vresults is not None:
+        from sim.evaluate.versus import render_versus, verdicts
+
+        vsum = summarize(vresults)
+        vsum["controller"] = vsc.controller
+        vsum["config"] = vsc.config
+        label, vlabel = f"{sc.controller} ({sc.config})", f"{vsc.controller} ({vsc.config})"
+        summary["versus"] = vsum
+        summary["goals"] = verdicts(sc.name, summary, vsum)
+        appendix = render_versus(sc.name, label, summary, vlabel, vsum)
+        extra = {"versus_runs": [r.metrics for r in vresults]}
     summary["wall_s"] = round(time.perf_counter() - t_wall, 3)
     if not args.no_write:
         out = args.out or default_run_dir(sc.name)
         write_run_folder(out, sc.to_dict(), summary, [r.metrics for r in results], results[0].traces, results[0].spec,
-                         source="uwbf evaluate (lockstep, in-process)", figures=not args.no_figures)
+                         source="uwbf evaluate (lockstep, in-process)", figures=not args.no_figures, extra=extra, appendix=appendix)
         summary["run_dir"] = str(out)
         print(f"run folder: {out}", file=sys.stderr)
     if args.json:
@@ -89,6 +103,25 @@ def main(argv: list[str] | None = None) -> int:
             if isinstance(v, dict) and "mean" in v:
                 print(f"{k:<36} mean {_f(v['mean'])}  worst {_f(v['worst'])}", file=sys.stderr)
     return 0
+
+
+def _run_seeds(sc, first: int, n: int, overrides, run_scenario, label: str = "") -> list:
+    """n seeded lockstep runs of ``sc`` from ``first``; one progress line per seed on stderr."""
+    results = []
+    for k in range(n):
+        seed = first + k
+        t1 = time.perf_counter()
+        r = run_scenario(sc, seed, config_overrides=overrides)
+        dt = time.perf_counter() - t1
+        m = r.metrics
+        print(
+            f"{label}seed {seed}: loc max x {_f(m['loc_err_max_x_m'])} y {_f(m['loc_err_max_y_m'])} rms {_f(m['loc_err_rms_m'])} m, "
+            f"range rms {_f(m['range_err_rms_m'])} m, min sep {_f(m['min_separation_m'])} m, hover {m['hover_events']} land {m['land_events']} "
+            f"({sc.duration_s / dt:.0f}x real time)",
+            file=sys.stderr,
+        )
+        results.append(r)
+    return results
 
 
 def _f(v) -> str:

@@ -77,8 +77,9 @@ def _check(worst: Any, crit) -> str:
     return ("pass" if ok else "FAIL") + f" ({op} {val})"
 
 
-def render_report(scenario: dict, summary: dict, per_seed: list[dict], figures: list[str], source: str) -> str:
-    """The report as markdown. ``summary``: summarize() output; ``per_seed``: each run's metrics."""
+def render_report(scenario: dict, summary: dict, per_seed: list[dict], figures: list[str], source: str, appendix: str = "") -> str:
+    """The report as markdown. ``summary``: summarize() output; ``per_seed``: each run's metrics; ``appendix``:
+    markdown placed after the summary (the side-by-side table of `--versus`)."""
     name = scenario.get("name", "?")
     lines = [
         f"# {name}: {source}",
@@ -100,6 +101,8 @@ def render_report(scenario: dict, summary: dict, per_seed: list[dict], figures: 
     for key, label, paper, crit in reference_rows(name):
         s = summary.get(key, {})
         lines.append(f"| {label} | {_fmt(s.get('mean'))} | {_fmt(s.get('worst'))} | {paper} | {_check(s.get('worst'), crit)} |")
+    if appendix:
+        lines += ["", appendix.rstrip("\n")]
     lines += ["", "## Per seed", "", "| seed | loc max x | loc max y | loc RMS | range RMS | range max | AoA in 15 | height RMS | min sep | hover | land |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in per_seed:
         lines.append(

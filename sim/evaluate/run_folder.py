@@ -45,6 +45,7 @@ def write_run_folder(
     source: str,
     figures: bool = True,
     extra: dict | None = None,
+    appendix: str = "",
 ) -> Path:
     """Writes metrics.json, report.md and (from ``traces``, the first seed) the figures; returns the folder."""
     out = Path(out_dir)
@@ -54,5 +55,5 @@ def write_run_folder(
     if extra:
         doc.update(extra)
     (out / "metrics.json").write_text(json.dumps(_clean(doc), indent=2, sort_keys=False) + "\n")
-    (out / "report.md").write_text(render_report(scenario, summary, per_seed, [str(p) for p in written], source))
+    (out / "report.md").write_text(render_report(scenario, summary, per_seed, [str(p) for p in written], source, appendix))
     return out
