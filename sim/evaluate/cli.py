@@ -56,9 +56,11 @@ def main(argv: list[str] | None = None) -> int:
             fcfg.with_overrides(overrides)
         vsc = None
         if args.versus:
+            from services.follower.controllers import CONTROLLERS
+
             vctrl, _, vcfg = args.versus.partition(":")
-            if vctrl not in ("paper", "uwbf"):
-                raise ValueError(f"setting `versus` (--versus): controller must be paper or uwbf, got {vctrl!r}")
+            if vctrl not in CONTROLLERS:
+                raise ValueError(f"setting `versus` (--versus): controller must be one of {', '.join(sorted(CONTROLLERS))}, got {vctrl!r}")
             vsc = resolve(args.scenario, controller=vctrl, config=vcfg or None, sensor=args.sensor)
             if args.duration is not None:
                 vsc = vsc.with_overrides(duration_s=args.duration)

@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from services.follower.tracker import TrackerParams
+from sim.evaluate.traces import wrap_pi
 
 RANGE_REF_M = 1.5  # the working distance of the flights (1.2 m planar following distance + heights)
 AOA_SCALE_RAD = math.radians(10.0)  # feature scale of the measured angle for the ridge penalty
@@ -102,7 +103,7 @@ def fit_aoa_bias(
     if ok.sum() < 20:
         raise ValueError(f"only {int(ok.sum())} usable samples (need 20) to fit the AoA bias")
     ma, ta, mr, tr = ma[ok], ta[ok], mr[ok], tr[ok]
-    y = np.angle(np.exp(1j * (ta - ma)))
+    y = wrap_pi(ta - ma)
     X = design_matrix(ma, mr, aoa_degree, range_degree)
     pen = np.full(X.shape[1], ridge * len(y) / 100.0)
     pen[0] = 0.0
@@ -193,8 +194,8 @@ def cross_validate(f, candidates=CANDIDATES, base: TrackerParams | None = None, 
     scores = []
     for c in candidates:
         sq = []
+        p = c.params(base)
         for fit_rows, ev in block_folds(rf.FIRST_ROW, rf.LAST_ROW, len(f.t), folds):
-            p = c.params(base)
             cal = fit_flight_calibration(f, fit_rows, c, p.average_n)
             est = rf.run_tracker(f, p, cal, rows=ev)["est"]
             e = (est - f.target[:, :2])[ev]

@@ -453,9 +453,6 @@ def main(argv: list[str] | None = None) -> int:
             variants["file"] = (Calibration.load(args.calibration), params)
             reported = "file"
         elif args.calibrate_from:
-            if Path(args.calibrate_from).resolve() == d.resolve():
-                print("uwbf replay-flight: --calibrate-from must be another flight, never the reported one", file=sys.stderr)
-                return 2
             variants["other-flight"] = from_other(Path(args.calibrate_from))
             reported = "other-flight"
         elif args.characterization:

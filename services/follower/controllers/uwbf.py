@@ -150,9 +150,7 @@ class UwbfController:
             r = self.tracker.calibration.correct(r, m.aoa_rad)[0]
         self._rho_meas = math.sqrt(r * r - dh * dh) if r > abs(dh) else None
         self._rho_stamp = m.stamp
-        self.tracker.update(
-            m.stamp, m.range_m, m.aoa_rad, (vehicle.x_m, vehicle.y_m, vehicle.z_m), vehicle.yaw_rad, vehicle.roll_rad, vehicle.pitch_rad
-        )
+        self._update_tracker(m, vehicle)
         cmd = self._command(vehicle, now)
         if cmd is not None:
             cmd.status["aoa_rad"] = m.aoa_rad
@@ -161,6 +159,9 @@ class UwbfController:
     def observe(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> None:
         """During the take-off: the tracker runs on the sample (the law's memory stays untouched), so the target
         estimate has settled when following starts instead of resting on a handful of samples then."""
+        self._update_tracker(m, vehicle)
+
+    def _update_tracker(self, m: MountedMeasurement, vehicle: VehicleState) -> None:
         self.tracker.update(
             m.stamp, m.range_m, m.aoa_rad, (vehicle.x_m, vehicle.y_m, vehicle.z_m), vehicle.yaw_rad, vehicle.roll_rad, vehicle.pitch_rad
         )
