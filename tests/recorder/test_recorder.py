@@ -190,7 +190,7 @@ def test_a_recording_cut_short_still_replays_up_to_its_last_chunk(tmp_path):
 def test_the_viewer_shows_a_replayed_recording(procs, router, zsession, tmp_path):
     """record -> replay --as-fast -> `uwbf viewer --save`: the viewer just subscribes, so it shows the replay."""
     pytest.importorskip("rerun")
-    from tests.viewer.test_viewer import read_rows
+    from tests.viewer.test_viewer import live_rows, read_rows
 
     path = tmp_path / "run.mcap"
     recorder = procs.start(uwbf_cmd("record", str(path), "--connect", router))
@@ -204,7 +204,7 @@ def test_the_viewer_shows_a_replayed_recording(procs, router, zsession, tmp_path
     wait_for(lambda: _alive(zsession, "uwbf/*/alive/viewer"), timeout_s=20, what="the viewer")
     replayer = procs.start(uwbf_cmd("replay", str(path), "--connect", router, "--as-fast"))
     assert replayer.wait(30) == 0
-    wait_for(lambda: rrd.exists() and read_rows(rrd)[0].get("world/uav1/drone", 0) == 20, timeout_s=20, what="the replayed states in the viewer")
+    wait_for(lambda: live_rows(rrd).get("world/uav1/drone", 0) == 20, timeout_s=20, what="the replayed states in the viewer")
     viewer.send_signal(signal.SIGTERM)
     assert viewer.wait(15) == 0
     rows = read_rows(rrd)[0]

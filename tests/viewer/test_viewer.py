@@ -39,6 +39,22 @@ def read_rows(path) -> tuple[dict[str, int], dict[str, set[str]], list]:
     return dict(rows), dict(timelines), recordings
 
 
+def live_rows(path) -> dict[str, int]:
+    """{entity: temporal rows} of an .rrd the viewer is still writing; {} while none can be read yet.
+
+    The writer may be mid-frame when we read, and rerun then refuses the whole file ("payload exceeds file
+    size"), so a polling read treats that as "not yet". The read after the viewer has stopped stays strict.
+    """
+    if not path.exists():
+        return {}
+    try:
+        return read_rows(path)[0]
+    except RuntimeError as exc:
+        if "exceeds file size" in str(exc) or "Failed to decode" in str(exc):
+            return {}
+        raise
+
+
 def alive(session, keyexpr: str) -> bool:
     return any(r.ok is not None for r in session.liveliness().get(keyexpr, timeout=0.3))
 
@@ -143,7 +159,7 @@ def test_viewer_process_saves_rrd_from_zenoh_stream(procs, router, bus, tmp_path
     # a garbage sample must not stop the viewer
     bus.session.put("uwbf/uav1/vehicle/state", b"{not json")
     p1 = VehiclePaths("uav1")
-    wait_for(lambda: path.exists() and read_rows(path)[0].get(p1.drone, 0) == n, timeout_s=20, what="all states in the .rrd")
+    wait_for(lambda: live_rows(path).get(p1.drone, 0) == n, timeout_s=20, what="all states in the .rrd")
     viewer.send_signal(signal.SIGTERM)
     assert viewer.wait(15) == 0, viewer.stderr.read()
     rows, timelines, recordings = read_rows(path)
