@@ -42,15 +42,16 @@ def read_rows(path) -> tuple[dict[str, int], dict[str, set[str]], list]:
 def live_rows(path) -> dict[str, int]:
     """{entity: temporal rows} of an .rrd the viewer is still writing; {} while none can be read yet.
 
-    The writer may be mid-frame when we read, and rerun then refuses the whole file ("payload exceeds file
-    size"), so a polling read treats that as "not yet". The read after the viewer has stopped stays strict.
+    The writer may be mid-frame when we read, and rerun then refuses the whole file ("Failed to decode frame":
+    payload exceeds file size, or file too small), or it has written only the header ("No recording store"); a
+    polling read treats these as "not yet". The read after the viewer has stopped stays strict.
     """
     if not path.exists():
         return {}
     try:
         return read_rows(path)[0]
-    except RuntimeError as exc:
-        if "exceeds file size" in str(exc) or "Failed to decode" in str(exc):
+    except (RuntimeError, ValueError) as exc:
+        if "Failed to decode frame" in str(exc) or "No recording store" in str(exc):
             return {}
         raise
 
