@@ -33,7 +33,7 @@ def build_parser(prog: str = "uwbf evaluate") -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    from sim.evaluate import resolve, run_scenario, summarize
+    from sim.evaluate import resolve, summarize
 
     if args.seeds < 1:
         print("uwbf evaluate: setting `seeds` (--seeds) must be >= 1", file=sys.stderr)
@@ -71,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     first = sc.seed if args.seed is None else args.seed
     t_wall = time.perf_counter()
     try:
-        results = _run_seeds(sc, first, args.seeds, overrides or None, run_scenario)
-        vresults = _run_seeds(vsc, first, args.seeds, None, run_scenario, label=f"{args.versus}: ") if vsc is not None else None
+        results = _run_seeds(sc, first, args.seeds, overrides or None)
+        vresults = _run_seeds(vsc, first, args.seeds, None, label=f"{args.versus}: ") if vsc is not None else None
     except ValueError as exc:  # a bad target / sensor / vehicle table
         print(f"uwbf evaluate: {exc}", file=sys.stderr)
         return 2
@@ -107,8 +107,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _run_seeds(sc, first: int, n: int, overrides, run_scenario, label: str = "") -> list:
+def _run_seeds(sc, first: int, n: int, overrides, label: str = "") -> list:
     """n seeded lockstep runs of ``sc`` from ``first``; one progress line per seed on stderr."""
+    from sim.evaluate import run_scenario
+
     results = []
     for k in range(n):
         seed = first + k

@@ -86,13 +86,16 @@ def goals_for(scenario_name: str) -> tuple[Goal, ...]:
     return GOALS.get(stem, ())
 
 
+def _num(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
+
+
 def _ms(s: dict[str, Any], key: str) -> str:
     v = s.get(key, {})
     m, w = v.get("mean"), v.get("worst")
     if m is None and w is None:
         return "n/a"
-    f = (lambda x: "n/a" if x is None else f"{x:.3f}")
-    return f"{f(m)} / {f(w)}"
+    return f"{_num(m)} / {_num(w)}"
 
 
 def render_versus(scenario_name: str, label: str, summary: dict[str, Any], versus_label: str, versus: dict[str, Any]) -> str:
@@ -111,9 +114,7 @@ def render_versus(scenario_name: str, label: str, summary: dict[str, Any], versu
         lines += ["", f"Goals for {label} (issue 8):", "", "| goal | value | limit | verdict |", "| --- | --- | --- | --- |"]
         for g in goals:
             verdict, value, lim = g.judge(summary, versus)
-            fv = "n/a" if value is None else f"{value:.3f}"
-            fl = "n/a" if lim is None else f"{lim:.3f}"
-            lines.append(f"| {g.label or g.metric}: {g.describe()} | {fv} | {fl} | {verdict} |")
+            lines.append(f"| {g.label or g.metric}: {g.describe()} | {_num(value)} | {_num(lim)} | {verdict} |")
     return "\n".join(lines) + "\n"
 
 
