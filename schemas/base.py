@@ -7,8 +7,6 @@ from typing import Annotated, ClassVar
 
 import msgspec
 
-# A finite float. msgspec refuses NaN/inf in JSON by itself; these bounds also keep absurd values out.
-Float = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
 # Seconds on the deployment's time base (UTC wall clock on hardware, simulation time in simulation).
 Stamp = Annotated[float, msgspec.Meta(ge=0.0, description="time of validity (s) on the deployment's time base")]
 # A unit quaternion (w, x, y, z), rotating body FRD into world NED.
@@ -17,18 +15,6 @@ Quaternion = Annotated[
     msgspec.Meta(description="attitude quaternion (w, x, y, z), body FRD -> world NED"),
 ]
 Vector3 = tuple[float, float, float]
-
-
-def F(description: str, **bounds: float) -> object:
-    """A finite float field with its unit and frame in the description (shown in the JSON Schema)."""
-    bounds.setdefault("ge", -1e9)
-    bounds.setdefault("le", 1e9)
-    return Annotated[float, msgspec.Meta(description=description, **bounds)]
-
-
-def S(description: str, max_length: int = 64) -> object:
-    """A bounded string field with a description."""
-    return Annotated[str, msgspec.Meta(description=description, max_length=max_length)]
 
 
 class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=False):

@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from schemas.base import F, Message, S
+from schemas.base import Message
 
 ControlAction = Literal["start", "hold", "land"]
 
@@ -17,33 +17,33 @@ class FollowerStatus(Message, frozen=True, kw_only=True):
     TYPE_NAME = "FollowerStatus"
     VERSION = 1
 
-    mode: S("idle, arming, takeoff, follow, hover, landing, done, pilot, hold ...", 32)
-    controller: S("control law: paper or uwbf", 32) = "paper"
-    config: S("configuration preset", 64) = ""
-    planar_range_m: F("planar range rho* from the slant range (paper eq. 3), m") | None = None
-    range_error_m: F("d = rho* - rho_wanted, m (+: too far)") | None = None
-    aoa_rad: F("AoA after mounting, rad, body FRD, + clockwise") | None = None
-    theta_rad: F("bearing to the target, rad, NED: yaw + AoA (paper eq. 8)") | None = None
-    target_x_m: F("target estimate north, m, world NED") | None = None
-    target_y_m: F("target estimate east, m, world NED") | None = None
+    mode: Annotated[str, msgspec.Meta(max_length=32, description="idle, arming, takeoff, follow, hover, landing, done, pilot, hold ...")]
+    controller: Annotated[str, msgspec.Meta(max_length=32, description="control law: paper or uwbf")] = "paper"
+    config: Annotated[str, msgspec.Meta(max_length=64, description="configuration preset")] = ""
+    planar_range_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="planar range rho* from the slant range (paper eq. 3), m")] | None = None
+    range_error_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="d = rho* - rho_wanted, m (+: too far)")] | None = None
+    aoa_rad: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="AoA after mounting, rad, body FRD, + clockwise")] | None = None
+    theta_rad: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="bearing to the target, rad, NED: yaw + AoA (paper eq. 8)")] | None = None
+    target_x_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="target estimate north, m, world NED")] | None = None
+    target_y_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="target estimate east, m, world NED")] | None = None
     target_cov_m2: Annotated[tuple[float, float, float], msgspec.Meta(description="target covariance (xx, xy, yy), m^2")] | None = None
-    target_vx_m_s: F("target velocity estimate north, m/s") | None = None
-    target_vy_m_s: F("target velocity estimate east, m/s") | None = None
-    speed_cmd_m_s: F("V_s, speed along the bearing (paper eq. 6), m/s") | None = None
-    vx_cmd_m_s: F("commanded velocity north, m/s, NED") | None = None
-    vy_cmd_m_s: F("commanded velocity east, m/s, NED") | None = None
-    yaw_cmd_rad: F("commanded heading, rad, NED") | None = None
-    z_cmd_m: F("commanded z (down), m, NED") | None = None
-    integral_m_s: F("integral state I_k (sum of range errors), m") | None = None
-    measurement_age_s: F("now - stamp of the latest valid UWB sample, s") | None = None
-    vehicle_age_s: F("now - stamp of the latest vehicle state, s") | None = None
-    reason: S("why the last transition happened", 256) = ""
+    target_vx_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="target velocity estimate north, m/s")] | None = None
+    target_vy_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="target velocity estimate east, m/s")] | None = None
+    speed_cmd_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="V_s, speed along the bearing (paper eq. 6), m/s")] | None = None
+    vx_cmd_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="commanded velocity north, m/s, NED")] | None = None
+    vy_cmd_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="commanded velocity east, m/s, NED")] | None = None
+    yaw_cmd_rad: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="commanded heading, rad, NED")] | None = None
+    z_cmd_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="commanded z (down), m, NED")] | None = None
+    integral_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="integral state I_k (sum of range errors), m")] | None = None
+    measurement_age_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="now - stamp of the latest valid UWB sample, s")] | None = None
+    vehicle_age_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="now - stamp of the latest vehicle state, s")] | None = None
+    reason: Annotated[str, msgspec.Meta(max_length=256, description="why the last transition happened")] = ""
     rejected_inputs: Annotated[int, msgspec.Meta(ge=0, description="inputs rejected as non-finite or absurd, count")] = 0
     control_id: Annotated[int, msgspec.Meta(ge=0, description="id of the latest FollowerControl the follower handled (its acknowledgement)")] | None = None
-    control_result: S("what the follower did with that request: accepted: ..., ignored: ..., refused: ...", 128) = ""
-    guard: S("separation guard (services/follower/guard.py): clear (the law's command), approach (approach shaping), brake, retreat (backing away), outrun (even a full-speed retreat cannot keep min_distance_m: the target closes faster than the drone can retreat or reverse; full-speed retreat); null: not following", 16) | None = None
-    closing_speed_m_s: F("closing speed on the line of sight the guard used: drone toward the target + target toward the drone, m/s (+: the range shrinks)") | None = None
-    time_to_contact_s: F("gap to min_distance_m / closing speed, s; 0 inside the bubble; null: not closing", ge=0.0) | None = None
+    control_result: Annotated[str, msgspec.Meta(max_length=128, description="what the follower did with that request: accepted: ..., ignored: ..., refused: ...")] = ""
+    guard: Annotated[str, msgspec.Meta(max_length=16, description="separation guard (services/follower/guard.py): clear (the law's command), approach (approach shaping), brake, retreat (backing away), outrun (even a full-speed retreat cannot keep min_distance_m: the target closes faster than the drone can retreat or reverse; full-speed retreat); null: not following")] | None = None
+    closing_speed_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="closing speed on the line of sight the guard used: drone toward the target + target toward the drone, m/s (+: the range shrinks)")] | None = None
+    time_to_contact_s: Annotated[float, msgspec.Meta(ge=0.0, le=1e9, description="gap to min_distance_m / closing speed, s; 0 inside the bubble; null: not closing")] | None = None
 
 
 class FollowerControl(Message, frozen=True, kw_only=True):
@@ -53,5 +53,5 @@ class FollowerControl(Message, frozen=True, kw_only=True):
     VERSION = 1
 
     action: Annotated[ControlAction, msgspec.Meta(description="start | hold | land")]
-    source: S("who asked", 32) = "operator"
+    source: Annotated[str, msgspec.Meta(max_length=32, description="who asked")] = "operator"
     id: Annotated[int, msgspec.Meta(ge=0, description="request id, echoed in FollowerStatus.control_id; null: no acknowledgement wanted")] | None = None

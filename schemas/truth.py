@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from schemas.base import F, Message, Quaternion, S
+from typing import Annotated
+
+import msgspec
+
+from schemas.base import Message, Quaternion
 
 
 class TruthPose(Message, frozen=True, kw_only=True):
@@ -11,12 +15,12 @@ class TruthPose(Message, frozen=True, kw_only=True):
     TYPE_NAME = "TruthPose"
     VERSION = 1
 
-    x_m: F("position north, m, world NED")
-    y_m: F("position east, m, world NED")
-    z_m: F("position down, m, world NED")
+    x_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position north, m, world NED")]
+    y_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position east, m, world NED")]
+    z_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position down, m, world NED")]
     q: Quaternion = (1.0, 0.0, 0.0, 0.0)
-    yaw_rad: F("heading, rad, 0 north, + clockwise") = 0.0
-    vx_m_s: F("velocity north, m/s; null: not measured") | None = None
-    vy_m_s: F("velocity east, m/s; null: not measured") | None = None
-    vz_m_s: F("velocity down, m/s; null: not measured") | None = None
-    body: S("mocap body name or simulated object") = ""
+    yaw_rad: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="heading, rad, 0 north, + clockwise")] = 0.0
+    vx_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="velocity north, m/s; null: not measured")] | None = None
+    vy_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="velocity east, m/s; null: not measured")] | None = None
+    vz_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="velocity down, m/s; null: not measured")] | None = None
+    body: Annotated[str, msgspec.Meta(max_length=64, description="mocap body name or simulated object")] = ""

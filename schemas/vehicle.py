@@ -6,7 +6,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from schemas.base import F, Message, Quaternion, S, Vector3
+from schemas.base import Message, Quaternion, Vector3
 
 LandedState = Literal["undefined", "on_ground", "in_air", "takeoff", "landing"]
 CommandAction = Literal["arm", "disarm", "offboard", "land", "hold"]
@@ -20,26 +20,26 @@ class VehicleState(Message, frozen=True, kw_only=True):
     TYPE_NAME = "VehicleState"
     VERSION = 1
 
-    x_m: F("position north of the local origin (take-off point), m, NED")
-    y_m: F("position east of the local origin, m, NED")
-    z_m: F("position down from the local origin, m, NED (negative above it)")
-    vx_m_s: F("velocity north, m/s, NED")
-    vy_m_s: F("velocity east, m/s, NED")
-    vz_m_s: F("velocity down, m/s, NED")
+    x_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position north of the local origin (take-off point), m, NED")]
+    y_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position east of the local origin, m, NED")]
+    z_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position down from the local origin, m, NED (negative above it)")]
+    vx_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="velocity north, m/s, NED")]
+    vy_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="velocity east, m/s, NED")]
+    vz_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="velocity down, m/s, NED")]
     q: Quaternion = (1.0, 0.0, 0.0, 0.0)
-    roll_rad: F("roll, rad, FRD body relative to NED") = 0.0
-    pitch_rad: F("pitch, rad, + nose up") = 0.0
-    yaw_rad: F("heading, rad, 0 north, + clockwise, in (-pi, pi]") = 0.0
+    roll_rad: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="roll, rad, FRD body relative to NED")] = 0.0
+    pitch_rad: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="pitch, rad, + nose up")] = 0.0
+    yaw_rad: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="heading, rad, 0 north, + clockwise, in (-pi, pi]")] = 0.0
     armed: Annotated[bool, msgspec.Meta(description="motors armed")] = False
-    flight_mode: S("decoded PX4 mode, e.g. OFFBOARD, AUTO.LAND, AUTO.LOITER, POSCTL", 48) = "UNKNOWN"
+    flight_mode: Annotated[str, msgspec.Meta(max_length=48, description="decoded PX4 mode, e.g. OFFBOARD, AUTO.LAND, AUTO.LOITER, POSCTL")] = "UNKNOWN"
     landed_state: Annotated[LandedState, msgspec.Meta(description="PX4's landed state")] = "undefined"
-    battery_remaining_frac: F("battery remaining, 0..1; null: unknown", ge=0.0, le=1.0) | None = None
-    battery_voltage_v: F("battery voltage, V; null: unknown", ge=0.0, le=100.0) | None = None
+    battery_remaining_frac: Annotated[float, msgspec.Meta(ge=0.0, le=1.0, description="battery remaining, 0..1; null: unknown")] | None = None
+    battery_voltage_v: Annotated[float, msgspec.Meta(ge=0.0, le=100.0, description="battery voltage, V; null: unknown")] | None = None
     position_valid: Annotated[bool, msgspec.Meta(description="the local position estimate is usable")] = True
     link_ok: Annotated[bool, msgspec.Meta(description="the gateway hears the flight controller (false: last known values)")] = True
-    home_x_m: F("home position (PX4 HOME_POSITION, else the first armed position) north, m, local NED; null: unknown") | None = None
-    home_y_m: F("home position east, m, local NED; null: unknown") | None = None
-    home_z_m: F("home position down, m, local NED; null: unknown") | None = None
+    home_x_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="home position (PX4 HOME_POSITION, else the first armed position) north, m, local NED; null: unknown")] | None = None
+    home_y_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="home position east, m, local NED; null: unknown")] | None = None
+    home_z_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="home position down, m, local NED; null: unknown")] | None = None
 
 
 class VehicleSetpoint(Message, frozen=True, kw_only=True):
@@ -51,15 +51,15 @@ class VehicleSetpoint(Message, frozen=True, kw_only=True):
     TYPE_NAME = "VehicleSetpoint"
     VERSION = 1
 
-    x_m: F("position setpoint north, m, NED; null: not controlled") | None = None
-    y_m: F("position setpoint east, m, NED; null: not controlled") | None = None
-    z_m: F("position setpoint down, m, NED (height h is z = -h); null: not controlled") | None = None
-    vx_m_s: F("velocity setpoint north, m/s, NED; null: not controlled") | None = None
-    vy_m_s: F("velocity setpoint east, m/s, NED; null: not controlled") | None = None
-    vz_m_s: F("velocity setpoint down, m/s, NED; null: not controlled") | None = None
-    yaw_rad: F("heading setpoint, rad, 0 north, + clockwise; null: not controlled") | None = None
-    yaw_rate_rad_s: F("yaw rate setpoint, rad/s, + clockwise; null: not controlled") | None = None
-    source: S("the publishing service", 32) = "follower"
+    x_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position setpoint north, m, NED; null: not controlled")] | None = None
+    y_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position setpoint east, m, NED; null: not controlled")] | None = None
+    z_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position setpoint down, m, NED (height h is z = -h); null: not controlled")] | None = None
+    vx_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="velocity setpoint north, m/s, NED; null: not controlled")] | None = None
+    vy_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="velocity setpoint east, m/s, NED; null: not controlled")] | None = None
+    vz_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="velocity setpoint down, m/s, NED; null: not controlled")] | None = None
+    yaw_rad: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="heading setpoint, rad, 0 north, + clockwise; null: not controlled")] | None = None
+    yaw_rate_rad_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="yaw rate setpoint, rad/s, + clockwise; null: not controlled")] | None = None
+    source: Annotated[str, msgspec.Meta(max_length=32, description="the publishing service")] = "follower"
 
     def validate(self) -> None:
         super().validate()
@@ -79,7 +79,7 @@ class VehicleCommand(Message, frozen=True, kw_only=True):
 
     id: Annotated[int, msgspec.Meta(ge=0, description="unique per source; echoed in the result event")]
     action: Annotated[CommandAction, msgspec.Meta(description="what to do")]
-    source: S("the requesting service", 32) = "follower"
+    source: Annotated[str, msgspec.Meta(max_length=32, description="the requesting service")] = "follower"
 
 
 class VehicleEvent(Message, frozen=True, kw_only=True):
@@ -93,7 +93,7 @@ class VehicleEvent(Message, frozen=True, kw_only=True):
     action: Annotated[CommandAction, msgspec.Meta(description="kind command_result: the command's action")] | None = None
     result: Annotated[CommandResult, msgspec.Meta(description="kind command_result: the final result")] | None = None
     severity: Annotated[int, msgspec.Meta(ge=0, le=7, description="MAV_SEVERITY, 0 emergency .. 7 debug")] | None = None
-    text: S("status text, denial reason, new mode ...", 256) = ""
+    text: Annotated[str, msgspec.Meta(max_length=256, description="status text, denial reason, new mode ...")] = ""
 
 
 class VehicleVision(Message, frozen=True, kw_only=True):
@@ -102,9 +102,9 @@ class VehicleVision(Message, frozen=True, kw_only=True):
     TYPE_NAME = "VehicleVision"
     VERSION = 1
 
-    x_m: F("position north, m, NED")
-    y_m: F("position east, m, NED")
-    z_m: F("position down, m, NED")
+    x_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position north, m, NED")]
+    y_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position east, m, NED")]
+    z_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="position down, m, NED")]
     q: Quaternion
     position_variance_m2: Annotated[Vector3, msgspec.Meta(description="variance of x, y, z, m^2")] = (1e-4, 1e-4, 1e-4)
     angle_variance_rad2: Annotated[Vector3, msgspec.Meta(description="variance of roll, pitch, yaw, rad^2")] = (1e-3, 1e-3, 1e-3)
