@@ -55,16 +55,33 @@ def vehicle_key(vehicle: str, topic: str) -> str:
     return f"{ROOT}/{vehicle}/{topic}"
 
 
-def alive_key(vehicle: str, service: str) -> str:
-    """Liveliness token of one service instance: ``uwbf/<vehicle>/alive/<service>``."""
+def _service_key(vehicle: str, kind: str, service: str) -> str:
     if vehicle != ALL_VEHICLES:
         validate_name(vehicle)
     if service != "*":
         validate_name(service, "service")
-    return f"{ROOT}/{vehicle}/alive/{service}"
+    return f"{ROOT}/{vehicle}/{kind}/{service}"
+
+
+def alive_key(vehicle: str, service: str) -> str:
+    """Liveliness token of one service instance: ``uwbf/<vehicle>/alive/<service>``."""
+    return _service_key(vehicle, "alive", service)
 
 
 ALL_ALIVE = f"{ROOT}/*/alive/*"
+
+
+def health_key(vehicle: str, service: str) -> str:
+    """Health queryable of one service instance: ``uwbf/<vehicle>/health/<service>`` (JSON replies)."""
+    return _service_key(vehicle, "health", service)
+
+
+ALL_HEALTH = f"{ROOT}/*/health/*"
+
+
+def _topic_key(topic: str) -> property:
+    """A VehicleKeys attribute: the key of ``topic`` for that vehicle."""
+    return property(lambda keys: keys.topic(topic), doc=f"uwbf/<vehicle>/{topic}")
 
 
 @dataclass(frozen=True)
@@ -83,45 +100,19 @@ class VehicleKeys:
     def alive(self, service: str) -> str:
         return alive_key(self.vehicle, service)
 
-    @property
-    def uwb_measurement(self) -> str:
-        return self.topic("uwb/measurement")
+    def health(self, service: str) -> str:
+        return health_key(self.vehicle, service)
 
-    @property
-    def vehicle_state(self) -> str:
-        return self.topic("vehicle/state")
-
-    @property
-    def vehicle_setpoint(self) -> str:
-        return self.topic("vehicle/setpoint")
-
-    @property
-    def vehicle_command(self) -> str:
-        return self.topic("vehicle/command")
-
-    @property
-    def vehicle_event(self) -> str:
-        return self.topic("vehicle/event")
-
-    @property
-    def vehicle_vision(self) -> str:
-        return self.topic("vehicle/vision")
-
-    @property
-    def truth_vehicle(self) -> str:
-        return self.topic("truth/vehicle")
-
-    @property
-    def truth_target(self) -> str:
-        return self.topic("truth/target")
-
-    @property
-    def follower_status(self) -> str:
-        return self.topic("follower/status")
-
-    @property
-    def follower_control(self) -> str:
-        return self.topic("follower/control")
+    uwb_measurement = _topic_key("uwb/measurement")
+    vehicle_state = _topic_key("vehicle/state")
+    vehicle_setpoint = _topic_key("vehicle/setpoint")
+    vehicle_command = _topic_key("vehicle/command")
+    vehicle_event = _topic_key("vehicle/event")
+    vehicle_vision = _topic_key("vehicle/vision")
+    truth_vehicle = _topic_key("truth/vehicle")
+    truth_target = _topic_key("truth/target")
+    follower_status = _topic_key("follower/status")
+    follower_control = _topic_key("follower/control")
 
 
 @dataclass(frozen=True)

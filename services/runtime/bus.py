@@ -20,7 +20,7 @@ import zenoh
 
 from schemas.base import Message
 from schemas.codec import DecodeError, Format, decode, encode, encoding_for
-from schemas.keys import GLOBAL_TYPES, TOPIC_TYPES, VehicleKeys
+from schemas.keys import VehicleKeys, type_for_key
 from services.runtime.logs import RateLimitedLog, get_logger
 
 M = TypeVar("M", bound=Message)
@@ -60,19 +60,25 @@ class BusStats:
         }
 
 
-class Publisher(Generic[M]):
-    """Publishes one message type on one key."""
+def blocks_by_default(key: str) -> bool:
+    """Whether a publisher on ``key`` waits under congestion (commands, results, operator requests) rather than
+    dropping the sample (streams, where the next sample supersedes a lost one)."""
+    return key.split("/", 2)[-1] in _RELIABLE_TOPICS
 
-    def __init__(self, bus: "Bus", key: str, msg_type: type[M]) -> None:
+
+class Publisher(Generic[M]):
+    """Publishes one message type on one key. ``block``: wait when the network is congested (Zenoh BLOCK)
+    instead of dropping the sample (DROP). Made by ``Bus.publisher``."""
+
+    def __init__(self, bus: "Bus", key: str, msg_type: type[M], block: bool) -> None:
         self._bus = bus
         self.key = key
         self.msg_type = msg_type
-        topic = key.split("/", 2)[-1]
-        reliable = topic in _RELIABLE_TOPICS
+        self.block = block
         self._pub = bus.session.declare_publisher(
             key,
             encoding=zenoh.Encoding(encoding_for(msg_type, bus.fmt)),
-            congestion_control=zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP,
+            congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
             express=True,
         )
 
@@ -175,21 +181,20 @@ class Bus:
         return self.keys.topic(topic_or_key)
 
     @staticmethod
-    def _type_of(key: str, msg_type: type | None) -> type[Message] | None:
-        if msg_type is not None:
-            return msg_type
-        if key in GLOBAL_TYPES:
-            return GLOBAL_TYPES[key]
-        topic = key.split("/", 2)[-1]
-        return TOPIC_TYPES.get(topic)
+    def _type_of(key: str, msg_type: type | None) -> type[Message] | None:  # until sim/world_service uses block=True
+        return msg_type if msg_type is not None else type_for_key(key)
 
     # --- publishing -------------------------------------------------------------------------------------
-    def publisher(self, topic_or_key: str, msg_type: type[M] | None = None) -> Publisher[M]:
+    def publisher(self, topic_or_key: str, msg_type: type[M] | None = None, *, block: bool | None = None) -> Publisher[M]:
+        """A publisher on a topic of this vehicle or a full key; the type defaults to the key's
+        (schemas.keys). ``block=None``: the key's default (``blocks_by_default``); ``True``: never drop
+        under congestion, the caller waits instead (the simulated world, whose time is its own to hold back);
+        ``False``: drop."""
         key = self.key(topic_or_key)
-        t = self._type_of(key, msg_type)
+        t = msg_type if msg_type is not None else type_for_key(key)
         if t is None:
             raise KeyError(f"no message type for {key!r}")
-        pub = Publisher(self, key, t)
+        pub = Publisher(self, key, t, blocks_by_default(key) if block is None else block)
         self._pubs.append(pub)
         return pub
 
@@ -197,7 +202,7 @@ class Bus:
     def subscribe(self, topic_or_key: str, callback: Callable[[Received], None], msg_type: type[M] | None = None) -> None:
         """Calls ``callback(Received)`` for every valid sample (on a Zenoh thread). Invalid samples are counted."""
         keyexpr = self.key(topic_or_key)
-        expected = msg_type if msg_type is not None else (self._type_of(keyexpr, None) if "*" not in keyexpr else None)
+        expected = msg_type if msg_type is not None else (type_for_key(keyexpr) if "*" not in keyexpr else None)
 
         def on_sample(sample: zenoh.Sample) -> None:
             key = str(sample.key_expr)

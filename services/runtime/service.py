@@ -17,9 +17,9 @@ from typing import Any, Callable, Iterator
 
 import zenoh
 
-from schemas.keys import SIM_CLOCK, VehicleKeys, alive_key
+from schemas.keys import SIM_CLOCK, VehicleKeys, alive_key, health_key
 from schemas.sim import SimClock
-from services.runtime.bus import Bus, Received
+from services.runtime.bus import Bus
 from services.runtime.clock import Clock, SimClockFollower, WallClock
 from services.runtime.config import CommonSettings, SettingsError
 from services.runtime.logs import get_logger, setup_logging
@@ -28,13 +28,6 @@ from services.runtime.session import open_session_retrying
 
 class AlreadyRunning(RuntimeError):
     """Another instance of the same service for the same vehicle holds the liveliness token."""
-
-
-def health_key(vehicle: str, service: str) -> str:
-    return f"uwbf/{vehicle}/health/{service}"
-
-
-ALL_HEALTH = "uwbf/*/health/*"
 
 
 def claim_liveliness(session: zenoh.Session, key: str, timeout_s: float = 0.6) -> zenoh.LivelinessToken:

@@ -32,7 +32,7 @@ from schemas.follower import FollowerControl, FollowerStatus
 from schemas.keys import SIM_CLOCK, VehicleKeys, alive_key
 from services.runtime.bus import Bus
 from services.runtime.config import CommonSettings, load_settings
-from services.runtime.service import health_key
+from schemas.keys import health_key
 from services.tools.common import latest_sim_time, tool_session, write_line
 
 NAME = "control"

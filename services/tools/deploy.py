@@ -375,7 +375,6 @@ def make_certificates(root: Path, plan: Plan, days: int) -> None:
     for host, cn, addr in hosts:
         d = root / host
         d.mkdir(mode=0o700, exist_ok=True)
-        ext = d / "router.ext"
         _write(root, OutFile(f"{host}/router.ext", (
             "basicConstraints=critical,CA:FALSE\nkeyUsage=critical,digitalSignature,keyEncipherment\n"
             "extendedKeyUsage=serverAuth,clientAuth\n"

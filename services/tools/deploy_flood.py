@@ -96,7 +96,7 @@ class Sampler(threading.Thread):
 
 
 def health_counts(session, timeout_s: float = 2.0) -> dict[str, dict]:
-    from services.runtime.service import ALL_HEALTH
+    from schemas.keys import ALL_HEALTH
 
     out = {}
     for reply in session.get(ALL_HEALTH, timeout=timeout_s):

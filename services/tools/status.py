@@ -13,7 +13,7 @@ import zenoh
 from schemas.codec import DecodeError, decode
 from schemas.keys import ALL_ALIVE
 from services.runtime.config import CommonSettings, load_settings
-from services.runtime.service import ALL_HEALTH
+from schemas.keys import ALL_HEALTH
 from services.tools.common import tool_session, write_line
 
 

@@ -12,7 +12,7 @@ import threading
 from schemas import FollowerStatus
 from schemas.follower import FollowerControl
 from schemas.keys import alive_key
-from services.runtime.service import health_key
+from schemas.keys import health_key
 from services.tools.control import EXIT_CONFIRMED, EXIT_REFUSED, exit_status
 from tests.conftest import uwbf_cmd, wait_for
 

@@ -150,7 +150,7 @@ def test_health_says_whether_the_service_has_a_clock(procs, router, zsession):
     from schemas import SimClock
     from schemas.codec import encode as enc_msg
     from schemas.keys import SIM_CLOCK
-    from services.runtime.service import health_key
+    from schemas.keys import health_key
 
     procs.start([sys.executable, "-m", "tests.foundation.demo_service", "--connect", router, "--clock", "sim"])
 
