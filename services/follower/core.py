@@ -45,6 +45,7 @@ from schemas.uwb import UwbMeasurement
 from schemas.vehicle import VehicleCommand, VehicleEvent, VehicleSetpoint, VehicleState
 from services.follower.config import FollowerConfig
 from services.follower.controllers import ControlCommand, make_controller
+from services.follower.controllers.base import NO_DIAGNOSTICS, ControllerDiagnostics
 from services.follower.guard import GuardInput, SeparationGuard
 from services.follower.inputs import StampSync, mounted, uwb_problem, vehicle_problem
 from services.follower.safety import (
@@ -72,11 +73,6 @@ _GUARD_RESTART_S = 0.5  # a gap this long between law commands: following (re)st
 _GUARD_RESET_AFTER = 3  # the guard changed this many law commands in a row: the law is reset (anti-windup); 1 reset
 # the paper law at paper-sim's turn (range RMS 0.25 -> 0.31 m), 5 let its integral push back in (seeds 1-5)
 _GUARD_TRACKER_MIN_DT_S = 0.04  # the core's own tracker takes samples at most 25 Hz (UWB runs at 10 Hz)
-# FollowerStatus fields a controller may fill
-_CTRL_FIELDS = (
-    "planar_range_m", "range_error_m", "aoa_rad", "theta_rad", "target_x_m", "target_y_m", "target_cov_m2",
-    "target_vx_m_s", "target_vy_m_s", "speed_cmd_m_s", "integral_m_s",
-)
 
 
 @dataclass
@@ -120,6 +116,11 @@ def _guard_tracker(controller, config: FollowerConfig):
     from services.follower.controllers.uwbf import _load_calibration, _tracker_params
 
     return TargetTracker(_tracker_params(config), _load_calibration(config.calibration_file)), True
+
+
+def _float_or_none(v: Any) -> float | None:
+    """``v`` as a float when it is a finite number within +-1e9, else None."""
+    return float(v) if _float_ok(v) else None
 
 
 def _float_ok(v: Any) -> bool:
@@ -170,7 +171,7 @@ class FollowerCore:
         self._yaw_emitted: float | None = None
         self._last_emit_t: float | None = None
         self._last_sp: VehicleSetpoint | None = None
-        self._ctrl_status: dict[str, Any] = {}
+        self._diag: ControllerDiagnostics = NO_DIAGNOSTICS  # the law's latest diagnostics
         self._fc_said: tuple[float, str] | None = None  # (now, text) of the latest failsafe / warning
         self._rho_hist: list[tuple[float, float]] = []  # (stamp s, measured planar range m) of recent samples
         # the separation guard, under every law, and the target tracker it reads (the law's own if it has one)
@@ -883,8 +884,8 @@ class FollowerCore:
         """A control law's command through the safety limits into the target setpoint."""
         c = self.config
         v = self.vehicle
-        st = {k: cmd.status.get(k) for k in _CTRL_FIELDS if k in cmd.status}
-        self._ctrl_status = st
+        d = cmd.diagnostics if cmd.diagnostics is not None else self._diagnostics_of_status(cmd.status)
+        self._diag = d
         vx, vy = cmd.vx_m_s, cmd.vy_m_s
         x, y = cmd.x_m, cmd.y_m
         if vx is None or vy is None or not (_float_ok(vx) and _float_ok(vy)):
@@ -893,13 +894,13 @@ class FollowerCore:
             x = y = None
         if vx is None and x is None:
             vx, vy = 0.0, 0.0
-        tx, ty = st.get("target_x_m"), st.get("target_y_m")
+        tx, ty = d.target_x_m, d.target_y_m
         bearing = None
         if _float_ok(tx) and _float_ok(ty) and (tx != v.x_m or ty != v.y_m):
             bearing = math.atan2(ty - v.y_m, tx - v.x_m)
-        elif _float_ok(st.get("theta_rad")):
-            bearing = st["theta_rad"]
-        rho = st.get("planar_range_m")
+        elif _float_ok(d.theta_rad):
+            bearing = d.theta_rad
+        rho = d.control_range_m  # the bubble: the range the law's command rests on
         if vx is not None:
             if bearing is not None and _float_ok(rho) and rho < c.min_distance_m:
                 vx, vy = remove_approach(vx, vy, bearing)
@@ -938,13 +939,11 @@ class FollowerCore:
 
     # --- status ---------------------------------------------------------------------------------------------
     def _status(self, now: float) -> FollowerStatus:
-        st: dict[str, Any] = {}
-        for k, val in self._ctrl_status.items():
-            if k == "target_cov_m2":
-                if isinstance(val, (tuple, list)) and len(val) == 3 and all(_float_ok(e) for e in val):
-                    st[k] = tuple(float(e) for e in val)
-            elif _float_ok(val):
-                st[k] = float(val)
+        d = self._diag
+        cov = d.target_cov_m2
+        if not (isinstance(cov, (tuple, list)) and len(cov) == 3 and all(_float_ok(e) for e in cov)):
+            cov = None
+        integral_speed = _float_or_none(d.integral_speed_m_s)
         sp = self._last_sp if self._streaming and not self._gap else None
         age = self.measurement_age_s(now)
         vage = None if self.vehicle is None else now - self.vehicle.stamp
@@ -963,8 +962,33 @@ class FollowerCore:
             rejected_inputs=self.rejected_inputs,
             control_id=self.control_id,
             control_result=self.control_result,
+            planar_range_m=_float_or_none(d.measured_planar_range_m),
+            control_range_m=_float_or_none(d.control_range_m),
+            range_error_m=_float_or_none(d.range_error_m),
+            aoa_rad=_float_or_none(d.aoa_rad),
+            theta_rad=_float_or_none(d.theta_rad),
+            target_x_m=_float_or_none(d.target_x_m),
+            target_y_m=_float_or_none(d.target_y_m),
+            target_cov_m2=None if cov is None else tuple(float(e) for e in cov),
+            target_vx_m_s=_float_or_none(d.target_vx_m_s),
+            target_vy_m_s=_float_or_none(d.target_vy_m_s),
+            speed_cmd_m_s=_float_or_none(d.speed_cmd_m_s),
+            integral_speed_m_s=integral_speed if integral_speed is None or integral_speed >= 0.0 else None,
+            integral_sum_m=_float_or_none(d.integral_sum_m),
             **self._guard_status(now),
-            **st,
+        )
+
+    def _diagnostics_of_status(self, st: dict[str, Any]) -> ControllerDiagnostics:
+        """A law's former untyped status dict as diagnostics (its planar_range_m is what the law controlled on)."""
+        integral = st.get("integral_m_s")
+        return ControllerDiagnostics(
+            measured_planar_range_m=st.get("planar_range_m"), control_range_m=st.get("planar_range_m"),
+            range_error_m=st.get("range_error_m"), aoa_rad=st.get("aoa_rad"), theta_rad=st.get("theta_rad"),
+            target_x_m=st.get("target_x_m"), target_y_m=st.get("target_y_m"), target_cov_m2=st.get("target_cov_m2"),
+            target_vx_m_s=st.get("target_vx_m_s"), target_vy_m_s=st.get("target_vy_m_s"),
+            speed_cmd_m_s=st.get("speed_cmd_m_s"),
+            integral_sum_m=integral if self.controller_name == "paper" else None,
+            integral_speed_m_s=None if self.controller_name == "paper" else integral,
         )
 
     def _guard_status(self, now: float) -> dict[str, Any]:

@@ -174,7 +174,7 @@ def test_hover_resets_integral_and_fresh_uwb_resumes():
     # first step after the reset: I = d (one error accumulated)
     rig.tick()
     s = rig.last_status()
-    assert s.integral_m_s == pytest.approx(s.range_error_m)
+    assert s.integral_sum_m == pytest.approx(s.range_error_m)
     assert st._d_prev == pytest.approx(s.range_error_m)
 
 
@@ -508,10 +508,10 @@ def test_status_every_tick_with_intermediate_quantities():
     st = out.status
     assert st.stamp == rig.t and st.mode == "follow" and st.controller == "paper" and st.config == "paper-sim"
     for name in ("planar_range_m", "range_error_m", "aoa_rad", "theta_rad", "target_x_m", "target_y_m",
-                 "speed_cmd_m_s", "vx_cmd_m_s", "vy_cmd_m_s", "yaw_cmd_rad", "z_cmd_m", "integral_m_s",
+                 "speed_cmd_m_s", "vx_cmd_m_s", "vy_cmd_m_s", "yaw_cmd_rad", "z_cmd_m", "integral_sum_m", "control_range_m",
                  "measurement_age_s", "vehicle_age_s"):
         assert getattr(st, name) is not None, name
-    assert st.planar_range_m == pytest.approx(3.0)
+    assert st.planar_range_m == pytest.approx(3.0) and st.control_range_m == pytest.approx(3.0)  # the paper law controls on it
     assert st.target_x_m == pytest.approx(3.0 * math.cos(0.1)) and st.target_y_m == pytest.approx(3.0 * math.sin(0.1))
     assert st.reason
     st.validate()
