@@ -235,8 +235,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prefix", default=None, help="--export: file name prefix (default: the log's name)")
     a = ap.parse_args(argv)
     if a.export is not None:
-        from pathlib import Path
-
         from sim.external import UlogError
 
         try:

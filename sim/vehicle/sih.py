@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from schemas import VehicleSetpoint
-from sim.vehicle.model import VehicleModel, wrap_pi
+from services.geometry import wrap_pi
+from sim.vehicle.model import VehicleModel
 from sim.vehicle.params import VehicleParams
 
 STEP_LEN_S = 6.5

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from schemas import VehicleSetpoint
-from sim.vehicle import VehicleModel, VehicleParams, bench_steps_per_s, quat_from_euler, wrap_pi
+from services.geometry import quat_from_euler, wrap_pi
+from sim.vehicle import VehicleModel, VehicleParams, bench_steps_per_s
 
 DT = 0.01
 HOVER = VehicleSetpoint(stamp=0.0, vx_m_s=0.0, vy_m_s=0.0, z_m=-2.0, yaw_rad=0.0)
