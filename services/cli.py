@@ -1,50 +1,14 @@
-"""`uwbf`: the umbrella command. `uwbf <command> [args]` runs any service or tool.
-
-Each command lives in its own module as ``main(argv) -> int`` and is imported only when it is run, so a
-drone without the viewer extra still has every other command.
-"""
+"""`uwbf`: the umbrella command. `uwbf <command> [args]` runs any service or tool of services/commands.py."""
 
 from __future__ import annotations
 
-import importlib
 import sys
 
-# command -> "module:function" (function(argv: list[str]) -> int)
-COMMANDS: dict[str, tuple[str, str]] = {
-    # services (one process each)
-    "router": ("services.router:main", "run a Zenoh router (default tcp/127.0.0.1:7447)"),
-    "follower": ("services.follower.service:main", "the follower control loop"),
-    "sim-world": ("sim.world_service:main", "the simulated world (vehicle, target, UWB)"),
-    "uwb-driver": ("services.uwb_driver.service:main", "the Qorvo UWB serial driver"),
-    "px4-gateway": ("services.px4_gateway.service:main", "the one MAVLink link to PX4"),
-    "mocap-bridge": ("services.mocap_bridge.service:main", "the Qualisys (QTM RT) bridge"),
-    "viewer": ("services.viewer.service:main", "the Rerun live view"),
-    "record": ("services.recorder.record:main", "record every sample to an MCAP file"),
-    "replay": ("services.recorder.replay:main", "republish a recording"),
-    # simulation and evaluation
-    "sim": ("sim.launcher:main", "run a scenario through real processes (the main job)"),
-    "evaluate": ("sim.evaluate.cli:main", "run scenarios in-process, lockstep, over seeds"),
-    "tune": ("sim.evaluate.tune:main", "search controller gains over seeded evaluations"),
-    "replay-flight": ("sim.evaluate.replay_flight:main", "replay a real flight's logs through the tracker"),
-    "uwb": ("services.uwb_driver.tools:main", "UWB calibration tools (calibrate-offset, characterize)"),
-    # debugging and operating
-    "echo": ("services.tools.echo:main", "print decoded samples as JSON lines"),
-    "hz": ("services.tools.hz:main", "print sample rates per key"),
-    "status": ("services.tools.status:main", "list live services and sample ages"),
-    "pub": ("services.tools.pub:main", "validate and publish one sample"),
-    "control": ("services.tools.control:main", "operator requests: start | hold | land"),
-    "schema": ("services.tools.schema:main", "print the JSON Schema of every message"),
-    "bench": ("services.tools.bench:main", "benchmarks (uwbf bench --help lists them)"),
-    "deploy": ("services.tools.deploy:main", "deployment: credentials (Zenoh configs, passwords, TLS), flood"),
-}
+from services.commands import COMMANDS
 
 
 def run(command: str, argv: list[str]) -> int:
-    target, _ = COMMANDS[command]
-    module_name, func_name = target.split(":")
-    module = importlib.import_module(module_name)
-    rc = getattr(module, func_name)(argv)
-    return 0 if rc is None else int(rc)
+    return COMMANDS.run(command, argv)
 
 
 def version() -> str:
@@ -57,10 +21,8 @@ def version() -> str:
 
 
 def usage() -> str:
-    width = max(len(c) for c in COMMANDS)
-    rows = "\n".join(f"  {c:<{width}}  {h}" for c, (_, h) in COMMANDS.items())
     return (f"usage: uwbf <command> [args]   (uwbf <command> --help for its flags; uwbf --version)\n\n"
-            f"UWB leader-follower for PX4 multicopters: services, simulation, tools.\n\ncommands:\n{rows}\n")
+            f"UWB leader-follower for PX4 multicopters: services, simulation, tools.\n\ncommands:\n{COMMANDS.listing()}\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     if command not in COMMANDS:
         import difflib
 
-        near = difflib.get_close_matches(command, COMMANDS, n=1)
+        near = difflib.get_close_matches(command, COMMANDS.names(), n=1)
         hint = f" (did you mean {near[0]!r}?)" if near else ""
         sys.stderr.write(f"uwbf: unknown command {command!r}{hint}\n\n" + usage())
         return 2

@@ -14,138 +14,19 @@ read from /proc over ``--duration`` s; the table and the sums are printed agains
 from __future__ import annotations
 
 import argparse
-import contextlib
-import json
-import os
-import signal
 import subprocess
 import sys
-import tempfile
-import threading
 import time
 from pathlib import Path
 
+from services.commands import module_available
 from services.runtime.ports import free_port, free_udp_port, wait_port
-from services.runtime.procs import stop_process_groups
+from services.runtime.procs import ProcMeter, host_load, run_measured, start_child, stop_process_groups, uwbf_argv
 
 DRONE_SET = ("router", "uwb-driver", "px4-gateway", "follower")
 GOALS = {"drone_cpu_pct": 10.0, "drone_rss_mb": 300.0, "viewer_cpu_pct": 5.0}
-_CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-_PAGE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
 
 
-def proc_cpu_s(pid: int) -> float | None:
-    """User + system CPU time of a process (all its threads), s; None when it is gone."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            text = f.read()
-    except OSError:
-        return None
-    fields = text[text.rindex(")") + 2:].split()  # after "pid (comm) ": state is fields[0]
-    return (int(fields[11]) + int(fields[12])) / _CLK_TCK
-
-
-def proc_rss_mb(pid: int) -> float | None:
-    """Resident set size, MB (10^6 bytes); None when the process is gone."""
-    try:
-        with open(f"/proc/{pid}/statm") as f:
-            return int(f.read().split()[1]) * _PAGE / 1e6
-    except (OSError, IndexError, ValueError):
-        return None
-
-
-def proc_pss_mb(pid: int) -> float | None:
-    """Proportional set size (shared pages split among their users), MB; None when unknown. Summing PSS over
-    processes does not count the shared libraries (Python, zenoh, numpy) once per process as summing RSS does."""
-    try:
-        with open(f"/proc/{pid}/smaps_rollup") as f:
-            for line in f:
-                if line.startswith("Pss:"):
-                    return int(line.split()[1]) * 1024 / 1e6
-    except (OSError, IndexError, ValueError):
-        return None
-    return None
-
-
-class ProcMeter:
-    """CPU % of one core and RSS of named processes between ``start()`` and ``stop()``, sampled from /proc."""
-
-    def __init__(self, pids: dict[str, int], period_s: float = 0.5) -> None:
-        self.pids = dict(pids)
-        self.period_s = period_s
-        self._cpu0: dict[str, float | None] = {}
-        self._t0 = 0.0
-        self.rss_max: dict[str, float] = {}
-        self.rss_last: dict[str, float] = {}
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def _sample_rss(self) -> None:
-        for name, pid in self.pids.items():
-            r = proc_rss_mb(pid)
-            if r is not None:
-                self.rss_last[name] = r
-                self.rss_max[name] = max(r, self.rss_max.get(name, 0.0))
-
-    def _loop(self) -> None:
-        while not self._stop.wait(self.period_s):
-            self._sample_rss()
-
-    def start(self) -> "ProcMeter":
-        self._t0 = time.monotonic()
-        self._cpu0 = {n: proc_cpu_s(p) for n, p in self.pids.items()}
-        self._sample_rss()
-        self._thread = threading.Thread(target=self._loop, name="proc-meter", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> dict[str, dict]:
-        """{name: {cpu_pct, rss_mb (last), rss_max_mb, alive}} over the measured interval."""
-        cpu1 = {n: proc_cpu_s(p) for n, p in self.pids.items()}
-        wall = max(time.monotonic() - self._t0, 1e-9)
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-        self._sample_rss()
-        pss = {n: proc_pss_mb(p) for n, p in self.pids.items()}
-        out = {}
-        for n in self.pids:
-            c0, c1 = self._cpu0.get(n), cpu1.get(n)
-            out[n] = {
-                "cpu_pct": None if c0 is None or c1 is None else round(100.0 * (c1 - c0) / wall, 2),
-                "rss_mb": None if n not in self.rss_last else round(self.rss_last[n], 1),
-                "rss_max_mb": None if n not in self.rss_max else round(self.rss_max[n], 1),
-                "pss_mb": None if pss[n] is None else round(pss[n], 1),
-                "alive": c1 is not None,
-            }
-        out["_wall_s"] = round(wall, 2)  # type: ignore[assignment]
-        return out
-
-
-@contextlib.contextmanager
-def busy_core(enabled: bool = True):
-    """One core held busy by a spinning Python process for the duration of the block (killed after)."""
-    if not enabled:
-        yield None
-        return
-    p = subprocess.Popen([sys.executable, "-c", "while 1: pass"], start_new_session=True)
-    try:
-        yield p
-    finally:
-        stop_process_groups([p], timeout_s=2.0)
-
-
-def host_load() -> str:
-    """The 1-minute load average and core count, for the report (the host is shared)."""
-    try:
-        la = os.getloadavg()[0]
-    except OSError:
-        return f"{os.cpu_count()} cores"
-    return f"load average {la:.2f} on {os.cpu_count()} cores"
-
-
-def _uwbf(*args: str) -> list[str]:
-    return [sys.executable, "-m", "services.cli", *args]
 
 
 def _follower_mode(endpoint: str, timeout_s: float) -> str | None:
@@ -176,32 +57,26 @@ def run(duration_s: float, viewer: bool, scenario: str, follow_timeout_s: float,
     common = ["--connect", endpoint, "--log-level", "warning"]
     uwb_link = str(log_dir / "ttyUWB")
     mav_port, qtm_port = free_udp_port(), free_port()
-    logs: list = []
     procs: dict[str, subprocess.Popen] = {}
 
     def start(name: str, argv: list[str]) -> None:
-        f = open(log_dir / f"{name}.log", "w")
-        logs.append(f)
-        procs[name] = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-                                       env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        procs[name] = start_child(argv, log_dir / f"{name}.log")
 
     try:
-        start("router", _uwbf("router", "--listen", endpoint, "--log-level", "warning"))
+        start("router", uwbf_argv("router", "--listen", endpoint, "--log-level", "warning"))
         if not wait_port(int(endpoint.rsplit(":", 1)[1]), 20.0):
             raise RuntimeError("the router did not come up")
         duration_world = duration_s + follow_timeout_s + 30.0
-        start("sim-world", _uwbf("sim-world", *common, "--scenario", scenario, "--duration-s", f"{duration_world:g}", "--wait-follower-s", "60",
-                                 "--devices", "--uwb-link", uwb_link, "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--qtm-port", str(qtm_port)))
-        start("uwb-driver", _uwbf("uwb-driver", *common, "--port", uwb_link, "--firmware", "1.0"))
-        start("px4-gateway", _uwbf("px4-gateway", *common, "--mavlink", f"udpin:127.0.0.1:{mav_port}"))
-        start("follower", _uwbf("follower", *common, "--auto-start", "--config", "paper-sim"))
+        start("sim-world", uwbf_argv("sim-world", *common, "--scenario", scenario, "--duration-s", f"{duration_world:g}", "--wait-follower-s", "60",
+                                     "--devices", "--uwb-link", uwb_link, "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--qtm-port", str(qtm_port)))
+        start("uwb-driver", uwbf_argv("uwb-driver", *common, "--port", uwb_link, "--firmware", "1.0"))
+        start("px4-gateway", uwbf_argv("px4-gateway", *common, "--mavlink", f"udpin:127.0.0.1:{mav_port}"))
+        start("follower", uwbf_argv("follower", *common, "--auto-start", "--config", "paper-sim"))
         if viewer:
-            start("viewer", _uwbf("viewer", *common, "--save", str(log_dir / "recording.rrd")))
+            start("viewer", uwbf_argv("viewer", *common, "--save", str(log_dir / "recording.rrd")))
         mode = _follower_mode(endpoint, follow_timeout_s)
         dead = [n for n, p in procs.items() if p.poll() is not None]
         if dead:
-            for f in logs:
-                f.flush()
             tails = "; ".join(f"{n}: " + " | ".join((log_dir / f"{n}.log").read_text(errors="replace").strip().splitlines()[-3:]) for n in dead)
             raise RuntimeError(f"{', '.join(dead)} ended early ({tails})")
         load_before = host_load()
@@ -212,8 +87,6 @@ def run(duration_s: float, viewer: bool, scenario: str, follow_timeout_s: float,
         dead = [n for n, p in procs.items() if p.poll() is not None]
     finally:
         stop_process_groups(reversed(list(procs.values())))
-        for f in logs:
-            f.close()
     wall = table.pop("_wall_s")
     drone_cpu = sum(table[n]["cpu_pct"] or 0.0 for n in DRONE_SET)
     drone_rss = sum(table[n]["rss_max_mb"] or 0.0 for n in DRONE_SET)
@@ -283,32 +156,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"uwbf bench footprint: setting `scenario` (--scenario): {exc}", file=sys.stderr)
         return 2
     viewer = not args.no_viewer
-    if viewer:
-        from sim.launcher import viewer_available
-
-        viewer = viewer_available()
-        if not viewer:
-            print("uwbf bench footprint: no viewer extra installed (pip install -e '.[viewer]'); measuring without it", file=sys.stderr)
-    def on_term(_signum, _frame):
-        raise KeyboardInterrupt  # SIGTERM too: the finally blocks stop every process this started
-
-    signal.signal(signal.SIGTERM, on_term)
-    try:
-        with tempfile.TemporaryDirectory(prefix="uwbf-footprint-") as tmp, busy_core(args.busy_core):
-            try:
-                r = run(args.duration, viewer, args.scenario, args.follow_timeout, Path(tmp))
-            except RuntimeError as exc:
-                print(f"uwbf bench footprint: {exc}", file=sys.stderr)
-                return 1
-    except KeyboardInterrupt:
-        print("uwbf bench footprint: interrupted; every process it started is stopped", file=sys.stderr)
-        return 130
-    r["busy_core"] = bool(args.busy_core)
-    if args.json:
-        print(json.dumps(r))
-    else:
-        print_table(r)
-    return 0
+    if viewer and not module_available("rerun"):
+        viewer = False
+        print("uwbf bench footprint: no viewer extra installed (pip install -e '.[viewer]'); measuring without it", file=sys.stderr)
+    return run_measured("uwbf bench footprint", lambda tmp: run(args.duration, viewer, args.scenario, args.follow_timeout, tmp),
+                        print_table, busy=args.busy_core, as_json=args.json)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from services.runtime.ports import free_port, free_udp_port  # noqa: F401  (re-exported for tests)
+from services.runtime.ports import free_port
 from services.runtime.ports import wait_port as _wait_port
 
 REPO = Path(__file__).resolve().parents[1]
@@ -98,8 +98,6 @@ def router(procs: Procs, endpoint: str) -> str:
 @pytest.fixture
 def zsession(router: str):
     """A client session of the test itself, connected to the test's router."""
-    import zenoh
-
     from services.runtime.config import CommonSettings
     from services.runtime.session import open_session
 

@@ -153,10 +153,10 @@ def check_settings_file(doc: dict, path: str, names: list[str], service: str = "
     """A settings file shared by every service: each table must be named after a service or tool of `uwbf`,
     each top-level key a setting every service has (or one of this service's). SettingsError naming the
     closest valid name otherwise: a typo is never silently ignored."""
-    from services.cli import COMMANDS
+    from services.commands import COMMANDS
 
     common = set(CommonSettings.__struct_fields__)
-    tables = set(COMMANDS) | {service}
+    tables = set(COMMANDS.names()) | {service}
     for key, value in doc.items():
         if isinstance(value, dict):
             if key not in tables:

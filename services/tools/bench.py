@@ -2,41 +2,32 @@
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import sys
 
-BENCHES: dict[str, tuple[str, str]] = {
-    "bus": ("services.tools.bench_bus:main", "UWB measurement round trip between two processes, and throughput"),
+from services.commands import CommandTable, module_available
+
+BENCHES = CommandTable("benchmark", {
+    "bus": ("services.tools.bench_bus:main", "UWB measurement round trip between two processes against plain zenoh-python, and throughput"),
     "parser": ("services.uwb_driver.bench:main", "UWB parser lines/s and line-end-to-Zenoh latency"),
     "gateway": ("services.px4_gateway.bench:main", "setpoint on Zenoh to MAVLink message latency"),
     "follower": ("services.follower.bench:main", "follower core step cost and UWB-to-setpoint latency over Zenoh"),
     "viewer": ("services.viewer.bench:main", "viewer logging cost per sample into a .rrd"),
     "evaluate": ("sim.bench:main", "evaluate speed-up over real time and per-step model costs"),
     "fleet": ("services.tools.bench_fleet:main", "N vehicles' traffic on one router (or two) with a real follower: latency, router CPU/RSS, drops"),
-    "footprint": ("services.tools.bench_footprint:main", "CPU % and RSS of the drone's set of processes and the viewer at 1x"),
-}
+    "footprint": ("sim.bench_footprint:main", "CPU % and RSS of the drone's set of processes and the viewer at 1x"),
+})
 
 
-def available() -> dict[str, tuple[str, str]]:
+def available() -> list[str]:
     """The benchmarks whose module exists in this install (a drone without the viewer has no viewer bench)."""
-    out = {}
-    for name, (target, help_) in BENCHES.items():
-        module_name = target.split(":")[0]
-        try:
-            found = importlib.util.find_spec(module_name) is not None
-        except ImportError:
-            found = False
-        if found:
-            out[name] = (target, help_)
-    return out
+    return [name for name in BENCHES.names() if module_available(BENCHES.registry[name].split(":")[0])]
 
 
 def main(argv: list[str] | None = None) -> int:
     args = list(argv or [])
     benches = available()
-    rows = "\n".join(f"  {k:<9} {h}" for k, (_, h) in benches.items())
-    text = f"usage: uwbf bench <name> [args]   (uwbf bench <name> --help for its flags)\n\nBenchmarks: speed goals live here, not in timed tests.\n\nbenchmarks:\n{rows}\n"
+    text = ("usage: uwbf bench <name> [args]   (uwbf bench <name> --help for its flags)\n\n"
+            f"Benchmarks: speed goals live here, not in timed tests.\n\nbenchmarks:\n{BENCHES.listing(benches)}\n")
     if args and args[0] in ("-h", "--help"):
         sys.stdout.write(text)
         return 0
@@ -44,5 +35,4 @@ def main(argv: list[str] | None = None) -> int:
         msg = f"uwbf bench: unknown benchmark {args[0]!r}\n\n" if args else ""
         sys.stderr.write(msg + text)
         return 2
-    module_name, func = BENCHES[args[0]][0].split(":")
-    return int(getattr(importlib.import_module(module_name), func)(args[1:]) or 0)
+    return BENCHES.run(args[0], args[1:])

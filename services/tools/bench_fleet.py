@@ -33,13 +33,12 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
 
 from services.runtime.ports import free_port, wait_port
-from services.runtime.procs import stop_process_groups
+from services.runtime.procs import ProcMeter, host_load, run_measured, start_child, stop_process_groups, uwbf_argv
 
 STATE_HZ = 50.0
 SLOW_HZ = 10.0  # uwb, setpoint and status
@@ -247,10 +246,6 @@ class _Helper:
         self._log.close()
 
 
-def _uwbf(*args: str) -> list[str]:
-    return [sys.executable, "-m", "services.cli", *args]
-
-
 def _self(*args: str) -> list[str]:
     return [sys.executable, "-m", "services.tools.bench_fleet", *args]
 
@@ -261,17 +256,12 @@ def run(vehicles: int, routers: int, duration_s: float, publishers: int, log_dir
     from services.runtime.bus import Bus
     from services.runtime.config import CommonSettings
     from services.runtime.session import open_session
-    from services.tools.bench_footprint import ProcMeter, host_load
 
     started: list[subprocess.Popen] = []
     helpers: list[_Helper] = []
-    logs = []
 
     def start(name: str, argv: list[str]) -> subprocess.Popen:
-        f = open(log_dir / f"{name}.log", "w")
-        logs.append(f)
-        p = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        p = start_child(argv, log_dir / f"{name}.log")
         started.append(p)
         return p
 
@@ -287,16 +277,16 @@ def run(vehicles: int, routers: int, duration_s: float, publishers: int, log_dir
     session = bus = probe = None
     try:
         rname = "router" if routers == 1 else "drone-router"
-        router_pids[rname] = start(rname, _uwbf("router", "--listen", drone_ep, "--log-level", "warning")).pid
+        router_pids[rname] = start(rname, uwbf_argv("router", "--listen", drone_ep, "--log-level", "warning")).pid
         if not wait_port(int(drone_ep.rsplit(":", 1)[1]), 20.0):
             raise RuntimeError("the router did not come up")
         if routers == 2:
-            router_pids["ground-router"] = start("ground-router", _uwbf("router", "--listen", ground_ep, "--connect", drone_ep, "--log-level", "warning")).pid
+            router_pids["ground-router"] = start("ground-router", uwbf_argv("router", "--listen", ground_ep, "--connect", drone_ep, "--log-level", "warning")).pid
             if not wait_port(int(ground_ep.rsplit(":", 1)[1]), 20.0):
                 raise RuntimeError("the ground router did not come up")
         sink = helper("sink", _self("--serve-sink", ground_ep, *(["--sink-decode"] if sink_decode else [])))
         sink.wait_ready()
-        follower = start("follower", _uwbf("follower", "--connect", drone_ep, "--auto-start", "--log-level", "warning"))
+        follower = start("follower", uwbf_argv("follower", "--connect", drone_ep, "--auto-start", "--log-level", "warning"))
         synthetic = list(range(2, vehicles + 1))
         loads: list[_Helper] = []
         if synthetic:
@@ -352,8 +342,6 @@ def run(vehicles: int, routers: int, duration_s: float, publishers: int, log_dir
         stop_process_groups(reversed(started))
         for h in helpers:
             h.close()
-        for f in logs:
-            f.close()
     wall = procs_table.pop("_wall_s")
     s0, s1 = math.ceil(t_start), math.floor(t_end)
     window_s = max(s1 - s0, 0)
@@ -468,29 +456,9 @@ def main(argv: list[str] | None = None) -> int:
         print("uwbf bench fleet: " + "; ".join(problems), file=sys.stderr)
         return 2
     publishers = args.publishers or (1 if args.vehicles - 1 <= 25 else 2)
-    from services.tools.bench_footprint import busy_core
-
-    def on_term(_signum, _frame):
-        raise KeyboardInterrupt  # SIGTERM too: the finally blocks stop every process this started
-
-    signal.signal(signal.SIGTERM, on_term)
-    try:
-        with tempfile.TemporaryDirectory(prefix="uwbf-fleet-") as tmp, busy_core(args.busy_core):
-            try:
-                r = run(args.vehicles, args.routers, args.duration, publishers, Path(tmp), sink_decode=args.sink_decode)
-            except RuntimeError as exc:
-                print(f"uwbf bench fleet: {exc}", file=sys.stderr)
-                return 1
-    except KeyboardInterrupt:
-        print("uwbf bench fleet: interrupted; every process it started is stopped", file=sys.stderr)
-        return 130
-    r["busy_core"] = bool(args.busy_core)
-    if args.json:
-        print(json.dumps(r))
-    else:
-        print_report(r)
-    return 0
-
+    return run_measured("uwbf bench fleet",
+                        lambda tmp: run(args.vehicles, args.routers, args.duration, publishers, tmp, sink_decode=args.sink_decode),
+                        print_report, busy=args.busy_core, as_json=args.json)
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -40,6 +40,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from services.registry import Registry
 from services.runtime.session import RECONNECT_RETRY, RX_MAX_MESSAGE_BYTES, low_pass_filter
 
 # where the files live at run time (on each host, and inside the systemd units' credential folders)
@@ -479,6 +480,13 @@ def credentials_main(argv: list[str]) -> int:
     return 0
 
 
+# the flood (deploy_flood.py) builds its router from this module's configs, so it is dispatched by name
+SUBCOMMANDS = Registry("deploy subcommand", {
+    "credentials": "services.tools.deploy:credentials_main",
+    "flood": "services.tools.deploy_flood:main",
+})
+
+
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help"):
@@ -486,11 +494,7 @@ def main(argv: list[str] | None = None) -> int:
               "       uwbf deploy flood [--json]                                 (RSS and loop rates under floods)",
               file=sys.stdout if args else sys.stderr)
         return 0 if args else 2
-    if args[0] == "credentials":
-        return credentials_main(args[1:])
-    if args[0] == "flood":
-        from services.tools.deploy_flood import main as flood_main
-
-        return flood_main(args[1:])
-    print(f"uwbf deploy: unknown subcommand {args[0]!r} (credentials, flood)", file=sys.stderr)
+    if args[0] in SUBCOMMANDS:
+        return SUBCOMMANDS.load(args[0])(args[1:])
+    print(f"uwbf deploy: unknown subcommand {args[0]!r} ({', '.join(SUBCOMMANDS.names())})", file=sys.stderr)
     return 2

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -28,6 +26,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from services.runtime.procs import proc_rss_mb, start_child, stop_process_groups, uwbf_argv
 
 RSS_GOAL_MB = 20.0
 RATE_GOAL = 0.10
@@ -41,20 +41,6 @@ RATE_OF = {
     "follower": ("published", "uwbf/uav1/follower/status"),
     "viewer": ("received", "uwbf/uav1/vehicle/state"),
 }
-
-
-def _argv(*args: str) -> list[str]:
-    return [sys.executable, "-m", "services.cli", *args]
-
-
-def rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except (OSError, ValueError):
-        return None
-    return None
 
 
 @dataclass
@@ -90,7 +76,7 @@ class Sampler(threading.Thread):
     def run(self) -> None:
         while not self.stop_ev.wait(0.1):
             for c in self.children:
-                v = rss_mb(c.proc.pid)
+                v = proc_rss_mb(c.proc.pid)
                 if v is not None:
                     c.rss[self.phase] = max(c.rss.get(self.phase, 0.0), v)
 
@@ -171,9 +157,9 @@ def run(args) -> dict:
     import zenoh
 
     from services.runtime.config import CommonSettings
+    from services.commands import module_available
     from services.runtime.ports import free_port, free_udp_port, wait_port
     from services.runtime.session import open_session
-    from sim.launcher import viewer_available
 
     work = Path(tempfile.mkdtemp(prefix="uwbf-flood-"))
     port = free_port()
@@ -185,9 +171,7 @@ def run(args) -> dict:
 
     def start(name: str, *argv: str) -> Child:
         log = work / f"{name}.log"
-        p = subprocess.Popen(_argv(*argv), stdout=subprocess.DEVNULL, stderr=open(log, "w"), stdin=subprocess.DEVNULL,
-                             start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
-        c = Child(name, p, log)
+        c = Child(name, start_child(uwbf_argv(*argv), log), log)
         children.append(c)
         return c
 
@@ -208,7 +192,7 @@ def run(args) -> dict:
         common = ["--connect", endpoint]
         mav, qtm = free_udp_port(), free_port()
         link = str(work / "ttyUWB")
-        if args.viewer and viewer_available():
+        if args.viewer and module_available("rerun"):
             start("viewer", "viewer", *common, "--save", str(work / "flood.rrd"))
         start("recorder", "record", *common, str(work / "flood.mcap"))
         start("sim-world", "sim-world", *common, "--scenario", args.scenario, "--devices", "--uwb-link", link,
@@ -261,18 +245,7 @@ def run(args) -> dict:
         for s in (attacker, monitor):
             if s is not None:
                 s.close()
-        for c in reversed(children):
-            if c.proc.poll() is None:
-                try:
-                    os.killpg(c.proc.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
-        for c in children:
-            try:
-                c.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(c.proc.pid, signal.SIGKILL)
-                c.proc.wait(5)
+        stop_process_groups([c.proc for c in reversed(children)], timeout_s=10.0)
     judge(result)
     if result["ok"] and not args.keep:
         import shutil

@@ -8,7 +8,8 @@ import json
 import subprocess
 import sys
 
-from services.tools.bench_footprint import ProcMeter, print_table, proc_cpu_s, proc_rss_mb
+from services.runtime.procs import ProcMeter, proc_cpu_s, proc_rss_mb
+from sim.bench_footprint import print_table
 from tests.conftest import REPO, uwbf_cmd
 
 

@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from services.cli import COMMANDS
+from services.commands import COMMANDS
 from tests.conftest import REPO, uwbf_cmd
 
 
@@ -41,13 +41,13 @@ def test_bench_help_exits_0_and_lists_only_benchmarks_that_run():
     assert r.returncode == 0 and "benchmarks:" in r.stdout
     listed = re.findall(r"^  (\w+) ", r.stdout, re.M)
     assert "models" not in listed and "bus" in listed
-    assert "models" not in COMMANDS["bench"][1]
+    assert "models" not in COMMANDS.help["bench"]
     for name in listed:
         h = run("bench", name, "--help")
         assert h.returncode == 0, (name, h.stderr[-500:])
 
 
-@pytest.mark.parametrize("command", sorted(COMMANDS))
+@pytest.mark.parametrize("command", sorted(COMMANDS.names()))
 def test_every_command_has_a_description_and_help_on_every_flag(command):
     r = run(command, "--help")
     assert r.returncode == 0, (command, r.stderr[-1000:])

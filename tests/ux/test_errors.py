@@ -7,7 +7,6 @@ Every case runs the real command; none needs a router (the inputs are checked be
 from __future__ import annotations
 
 import subprocess
-import sys
 
 import pytest
 
