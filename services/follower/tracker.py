@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Protocol, Sequence
 
 import numpy as np
@@ -111,16 +111,16 @@ class TrackerParams:
 class TrackerStats:
     """Innovation statistics: counts and the last normalized innovation squared (NIS)."""
 
-    updates: int = 0
-    range_only: int = 0
-    rejected: int = 0
-    reinits: int = 0
-    maneuvers: int = 0
-    bad_input: int = 0
-    last_nis: float | None = None
-    nis_sum: float = 0.0
+    updates: int = 0  # samples accepted (joint or range alone), and the very first sample
+    range_only: int = 0  # ... of them updated on the range alone (no angle, or the angle failed the gate)
+    rejected: int = 0  # samples that failed both gates
+    reinits: int = 0  # restarts from a measurement (after reinit_after rejections, or a lost angle)
+    maneuvers: int = 0  # covariance widenings (a second surprise in a row, or the soft NIS trigger)
+    bad_input: int = 0  # samples refused before the filter (not finite, no position, out of order)
+    last_nis: float | None = None  # the last accepted sample's NIS (dimensionless)
+    nis_sum: float = 0.0  # sum and count of the accepted samples' NIS, for mean_nis
     nis_count: int = 0
-    last_innovation: tuple[float, ...] = ()
+    last_innovation: tuple[float, ...] = ()  # (range m[, angle rad]) of the last accepted update
 
     @property
     def mean_nis(self) -> float | None:
@@ -136,18 +136,21 @@ class UpdateResult:
     aoa_used: bool = False
 
 
-def rotation_frd_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
-    """R such that v_ned = R @ v_frd (ZYX Euler angles)."""
+def _rotation_rows(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[tuple[float, float, float], ...]:
+    """The rows of R, v_ned = R @ v_frd (ZYX Euler angles), as float tuples."""
     cr, sr = math.cos(roll_rad), math.sin(roll_rad)
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
     )
+
+
+def rotation_frd_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """R such that v_ned = R @ v_frd (ZYX Euler angles)."""
+    return np.array(_rotation_rows(roll_rad, pitch_rad, yaw_rad))
 
 
 class _Frame:
@@ -229,6 +232,43 @@ def _quad(y: list[float], A: list[list[float]]) -> float:
     return y[0] * (A[0][0] * y[0] + A[0][1] * y[1]) + y[1] * (A[1][0] * y[0] + A[1][1] * y[1])
 
 
+def _input_ok(t: float, range_m: float | None, aoa_rad: float | None, drone_pos_ned: Sequence[float], *angles_rad: float) -> bool:
+    """Finite numbers, a full position and a positive range (when there is one)."""
+    vals = [t, *angles_rad, *list(drone_pos_ned)[:3]]
+    if range_m is not None:
+        vals.append(range_m)
+    if aoa_rad is not None:
+        vals.append(aoa_rad)
+    return not (len(list(drone_pos_ned)) < 3 or not all(math.isfinite(v) for v in vals) or (range_m is not None and range_m <= 0))
+
+
+def _add_axis_block(P: np.ndarray, pp: float, pv: float, vv: float) -> None:
+    """In place: P[:4, :4] += I2 (x) [[pp, pv], [pv, vv]] on (x, y, vx, vy): x and y alike and independent."""
+    P[0, 0] += pp
+    P[1, 1] += pp
+    P[0, 2] += pv
+    P[2, 0] += pv
+    P[1, 3] += pv
+    P[3, 1] += pv
+    P[2, 2] += vv
+    P[3, 3] += vv
+
+
+def _propagate_kinematics(x: np.ndarray, P: np.ndarray, a: float, b: float, q11: float, q12: float, q22: float) -> None:
+    """In place: x <- F x, P <- F P F^T + Q with F = I2 (x) [[1, b], [0, a]] on (x, y, vx, vy) (the first four
+    entries; P may be larger: the rest of its rows and columns are carried along) and Q = I2 (x) [[q11, q12], [q12, q22]]."""
+    x[0] += b * x[2]
+    x[1] += b * x[3]
+    P[0:2, :] += b * P[2:4, :]  # rows, then columns
+    P[:, 0:2] += b * P[:, 2:4]
+    if a != 1.0:
+        x[2] *= a
+        x[3] *= a
+        P[2:4, :] *= a
+        P[:, 2:4] *= a
+    _add_axis_block(P, q11, q12, q22)
+
+
 class TargetTracker:
     """EKF on the target's NED (x, y, vx, vy), with the firmware's moving average in an augmented state.
 
@@ -280,14 +320,7 @@ class TargetTracker:
         return self.params.ground_z_m - self.params.tag_height_m
 
     def make_frame(self, drone_pos_ned: Sequence[float], yaw_rad: float, roll_rad: float = 0.0, pitch_rad: float = 0.0) -> _Frame:
-        cr, sr = math.cos(roll_rad), math.sin(roll_rad)
-        cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
-        cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-        r = (
-            (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
-            (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
-            (-sp, cp * sr, cp * cr),
-        )
+        r = _rotation_rows(roll_rad, pitch_rad, yaw_rad)
         h = -self.params.antenna_height_m  # the antenna: body (0, 0, -h) from the reference point
         p = drone_pos_ned
         return _Frame((float(p[0]) + r[0][2] * h, float(p[1]) + r[1][2] * h, float(p[2]) + r[2][2] * h), r)
@@ -319,19 +352,12 @@ class TargetTracker:
         return a, b, q * dt**3 / 3.0, q * dt**2 / 2.0, q * dt
 
     def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """(F, Q) of the 4-state kinematics over dt."""
-        q = self.params.accel_psd_m2_s3
-        tau = self.params.velocity_tau_s
-        if tau is None:
-            a, b = 1.0, dt
-        else:
-            a = math.exp(-dt / tau)
-            b = tau * (1.0 - a)
+        """(F, Q) of the 4-state kinematics over dt as matrices (the reference the structured predict is tested against)."""
+        a, b, q11, q12, q22 = self._coeffs(dt)
         f = np.eye(4)
         f[0, 2] = f[1, 3] = b
         f[2, 2] = f[3, 3] = a
         qq = np.zeros((4, 4))
-        q11, q12, q22 = q * dt**3 / 3.0, q * dt**2 / 2.0, q * dt
         for i in (0, 1):
             qq[i, i] = q11
             qq[i, i + 2] = qq[i + 2, i] = q12
@@ -346,25 +372,7 @@ class TargetTracker:
         if dt <= 0:
             return
         a, b, q11, q12, q22 = self._coeffs(dt)
-        x, P = self.x, self.P
-        # x <- F x, P <- F P F^T + Q with F = I2 (x) [[1, b], [0, a]] on (x, y, vx, vy): rows, then columns
-        x[0] += b * x[2]
-        x[1] += b * x[3]
-        P[0:2, :] += b * P[2:4, :]
-        P[:, 0:2] += b * P[:, 2:4]
-        if a != 1.0:
-            x[2] *= a
-            x[3] *= a
-            P[2:4, :] *= a
-            P[:, 2:4] *= a
-        P[0, 0] += q11
-        P[1, 1] += q11
-        P[0, 2] += q12
-        P[2, 0] += q12
-        P[1, 3] += q12
-        P[3, 1] += q12
-        P[2, 2] += q22
-        P[3, 3] += q22
+        _propagate_kinematics(self.x, self.P, a, b, q11, q12, q22)
         if self.params.imm_high_factor is not None:
             g = self.params.imm_high_factor - 1.0
             e11, e12, e22 = g * q11, g * q12, g * q22
@@ -394,17 +402,7 @@ class TargetTracker:
         x = self.x[:4].copy()
         p = self.P[:4, :4].copy()
         if t is not None and self.t is not None and t > self.t:
-            # x <- F x, p <- F p F^T + Q, structured as in predict
-            a, b, q11, q12, q22 = self._coeffs(t - self.t)
-            x[0] += b * x[2]
-            x[1] += b * x[3]
-            p[0:2, :] += b * p[2:4, :]
-            p[:, 0:2] += b * p[:, 2:4]
-            if a != 1.0:
-                x[2:4] *= a
-                p[2:4, :] *= a
-                p[:, 2:4] *= a
-            p += np.array([[q11, 0.0, q12, 0.0], [0.0, q11, 0.0, q12], [q12, 0.0, q22, 0.0], [0.0, q12, 0.0, q22]])
+            _propagate_kinematics(x, p, *self._coeffs(t - self.t))
         return x[:2], x[2:4], p
 
     # -- update ------------------------------------------------------------------------------------
@@ -517,23 +515,7 @@ class TargetTracker:
             return None
         S, Si, detS = inv
         nis = _quad(yl, Si)
-        high = None
-        if self._dq is not None:
-            P2 = self.P.copy()
-            p, c, v = self._dq
-            P2[0, 0] += p
-            P2[1, 1] += p
-            P2[0, 2] += c
-            P2[2, 0] += c
-            P2[1, 3] += c
-            P2[3, 1] += c
-            P2[2, 2] += v
-            P2[3, 3] += v
-            PHt2 = P2 @ H.T
-            inv2 = self._innovation(H, PHt2, Rl)
-            if inv2 is not None:
-                S2, S2i, detS2 = inv2
-                high = (P2, PHt2, S2, S2i, detS2, _quad(yl, S2i))
+        high = self._manoeuvre_prior(H, Rl, yl)
         nis_gate = nis if high is None or not math.isfinite(high[5]) else min(nis, high[5])
         if not math.isfinite(nis_gate) or nis_gate > gate:
             return -nis_gate if math.isfinite(nis_gate) else None
@@ -542,31 +524,52 @@ class TargetTracker:
         if high is not None:
             P2, PHt2, S2, S2i, detS2, nis2 = high
             x2, P2u = self._kalman(y, H, R, P2, PHt2, S2i, S2)
-            pe, pl = self.params.imm_p_enter, self.params.imm_p_leave
-            m0, m1 = float(self.mode_prob[0]), float(self.mode_prob[1])
-            c0, c1 = m0 * (1 - pe) + m1 * pl, m0 * pe + m1 * (1 - pl)  # Markov-predicted mode probabilities
-            # log-likelihoods of the innovation under each mode, relative (the common 2 pi factor cancels)
-            l1 = -0.5 * nis - 0.5 * math.log(max(detS, 1e-300))
-            l2 = -0.5 * nis2 - 0.5 * math.log(max(detS2, 1e-300))
-            lm = max(l1, l2)
-            w0, w1 = c0 * math.exp(l1 - lm), c1 * math.exp(l2 - lm)
-            ws = w0 + w1
-            if ws > 0 and math.isfinite(w0) and math.isfinite(w1):
-                u0, u1 = w0 / ws, w1 / ws
-            else:
-                u0, u1 = c0, c1
-            x = u0 * x1 + u1 * x2
-            d1, d2 = x1 - x, x2 - x
-            P = u0 * (P1 + np.outer(d1, d1)) + u1 * (P2u + np.outer(d2, d2))
-            P += P.T
-            P *= 0.5
-            self.x, self.P = x, P
-            self.mode_prob = np.array([u0, u1])
-            self._dq = None
+            self._merge_modes((x1, P1, nis, detS), (x2, P2u, nis2, detS2))
         else:
             self.x, self.P = x1, P1
         self.stats.last_innovation = tuple(yl)
         return nis
+
+    def _manoeuvre_prior(self, H: np.ndarray, Rl: list[list[float]], yl: list[float]) -> tuple | None:
+        """IMM: the manoeuvre mode's prior covariance (the CV prior plus the extra process noise since the last
+        update) and its innovation terms (P2, P2 H^T, S2, S2^-1, det S2, NIS2); None without IMM or when singular."""
+        if self._dq is None:
+            return None
+        P2 = self.P.copy()
+        _add_axis_block(P2, *self._dq)
+        PHt2 = P2 @ H.T
+        inv2 = self._innovation(H, PHt2, Rl)
+        if inv2 is None:
+            return None
+        S2, S2i, detS2 = inv2
+        return P2, PHt2, S2, S2i, detS2, _quad(yl, S2i)
+
+    def _merge_modes(self, cv: tuple[np.ndarray, np.ndarray, float, float], high: tuple[np.ndarray, np.ndarray, float, float]) -> None:
+        """IMM: the two updated modes (x, P, NIS, det S) weighted by their innovation likelihood times the
+        Markov-predicted mode probability and merged by moments (the spread of the means included)."""
+        x1, P1, nis, detS = cv
+        x2, P2u, nis2, detS2 = high
+        pe, pl = self.params.imm_p_enter, self.params.imm_p_leave
+        m0, m1 = float(self.mode_prob[0]), float(self.mode_prob[1])
+        c0, c1 = m0 * (1 - pe) + m1 * pl, m0 * pe + m1 * (1 - pl)  # Markov-predicted mode probabilities
+        # log-likelihoods of the innovation under each mode, relative (the common 2 pi factor cancels)
+        l1 = -0.5 * nis - 0.5 * math.log(max(detS, 1e-300))
+        l2 = -0.5 * nis2 - 0.5 * math.log(max(detS2, 1e-300))
+        lm = max(l1, l2)
+        w0, w1 = c0 * math.exp(l1 - lm), c1 * math.exp(l2 - lm)
+        ws = w0 + w1
+        if ws > 0 and math.isfinite(w0) and math.isfinite(w1):
+            u0, u1 = w0 / ws, w1 / ws
+        else:
+            u0, u1 = c0, c1
+        x = u0 * x1 + u1 * x2
+        d1, d2 = x1 - x, x2 - x
+        P = u0 * (P1 + np.outer(d1, d1)) + u1 * (P2u + np.outer(d2, d2))
+        P += P.T
+        P *= 0.5
+        self.x, self.P = x, P
+        self.mode_prob = np.array([u0, u1])
+        self._dq = None
 
     @staticmethod
     def _innovation(H: np.ndarray, PHt: np.ndarray, Rl: list[list[float]]) -> tuple[list[list[float]], list[list[float]], float] | None:
@@ -619,24 +622,16 @@ class TargetTracker:
         pitch_rad: float = 0.0,
     ) -> UpdateResult:
         """One UWB sample at time t (s): slant range (m), mounted body-frame AoA (rad, None: no angle),
-        and the drone's pose then (NED position of the vehicle reference point, Euler angles, rad)."""
-        pr = self.params
-        vals = [t, yaw_rad, roll_rad, pitch_rad, *list(drone_pos_ned)[:3]]
-        if range_m is not None:
-            vals.append(range_m)
-        if aoa_rad is not None:
-            vals.append(aoa_rad)
-        if len(list(drone_pos_ned)) < 3 or not all(math.isfinite(v) for v in vals) or (range_m is not None and range_m <= 0):
+        and the drone's pose then (NED position of the vehicle reference point, Euler angles, rad).
+
+        The policy (what is tried, in which order, and what a rejection leads to) is here and in ``_correct``
+        and ``_conclude``; the filter maths in ``_apply`` and the measurement models."""
+        if not _input_ok(t, range_m, aoa_rad, drone_pos_ned, yaw_rad, roll_rad, pitch_rad):
             self.stats.bad_input += 1
             return UpdateResult("bad")
         if self.calibration is not None and range_m is not None:
             range_m, aoa_rad = self.calibration.correct(range_m, aoa_rad)
-        cone_extra = 0.0
-        if aoa_rad is not None and abs(aoa_rad) > pr.aoa_cone_rad:
-            if self._range_only_run >= pr.cone_recover_after:
-                cone_extra = pr.cone_sigma_rad**2  # recovery: a weak angle, so the heading can come back
-            else:
-                aoa_rad = None
+        aoa_rad, cone_extra = self._cone_policy(aoa_rad)
         frame = self.make_frame(drone_pos_ned, yaw_rad, roll_rad, pitch_rad)
         if range_m is None:
             self.predict(t)
@@ -653,64 +648,63 @@ class TargetTracker:
         self.predict(t)
         self._shift_noise()
         self._frames.appendleft(frame)
+        result = self._correct(range_m, aoa_rad, cone_extra, frame)
+        return self._conclude(result, t, range_m, aoa_rad, frame)
+
+    def _cone_policy(self, aoa_rad: float | None) -> tuple[float | None, float]:
+        """(the angle to use or None, extra angle variance rad^2): an angle outside the working cone is dropped,
+        unless the filter has run on the range alone for ``cone_recover_after`` samples: then it is used weakly
+        (its sign still tells the side, so the heading can come back)."""
+        pr = self.params
+        if aoa_rad is not None and abs(aoa_rad) > pr.aoa_cone_rad:
+            if self._range_only_run >= pr.cone_recover_after:
+                return aoa_rad, pr.cone_sigma_rad**2
+            return None, 0.0
+        return aoa_rad, 0.0
+
+    def _correct(self, range_m: float, aoa_rad: float | None, cone_extra: float, frame: _Frame) -> UpdateResult:
+        """The measurement update: range and angle jointly (a second surprise in a row widens the covariance and
+        tries again), else the range alone."""
+        pr = self.params
         rr = pr.range_sigma_m**2 * self.range_scale
         r_hat, h_r = self._h_range(frame)
-        result: UpdateResult
-        nis = None
         if aoa_rad is not None:
-            a_hat, h_a = self._h_aoa()
-            z = np.array([range_m, aoa_rad])
-            hx = np.array([r_hat, a_hat])
-            H = np.array((h_r, h_a))
-            ra = (max(pr.aoa_white_sigma_rad**2, 1e-10) * self.aoa_scale if self._n > 1 else 0.0) + cone_extra
-            R = np.array([[rr, 0.0], [0.0, ra]])
+            z, hx, H, R = self._joint_model(range_m, aoa_rad, rr, cone_extra, r_hat, h_r)
             nis = self._apply(z, hx, H, R, pr.gate_chi2_joint)
             if (nis is None or nis < 0) and self._aoa_miss >= 1:
                 # a second surprise in a row: more likely a manoeuvre than an outlier; widen and retry
-                self.P[0, 0] += pr.maneuver_pos_sigma_m**2
-                self.P[1, 1] += pr.maneuver_pos_sigma_m**2
-                self.P[2, 2] += pr.maneuver_vel_sigma_m_s**2
-                self.P[3, 3] += pr.maneuver_vel_sigma_m_s**2
-                self.stats.maneuvers += 1
+                self._widen(1.0)
                 self._adapting = False
                 nis = self._apply(z, hx, H, R, pr.gate_chi2_joint)
                 self._adapting = True
             if nis is not None and nis >= 0:
-                result = UpdateResult("joint", nis, True)
                 self._aoa_miss = 0
                 if pr.maneuver_nis is not None and nis > pr.maneuver_nis:
-                    k = min(1.0, (nis - pr.maneuver_nis) / pr.maneuver_nis)
-                    self.P[0, 0] += k * pr.maneuver_pos_sigma_m**2
-                    self.P[1, 1] += k * pr.maneuver_pos_sigma_m**2
-                    self.P[2, 2] += k * pr.maneuver_vel_sigma_m_s**2
-                    self.P[3, 3] += k * pr.maneuver_vel_sigma_m_s**2
-                    self.stats.maneuvers += 1
-            else:
-                self._aoa_miss += 1
-        if nis is None or nis < 0:
-            nis = self._apply(np.array([range_m]), np.array([r_hat]), h_r[None, :], np.array([[rr]]), pr.gate_chi2_range)
-            if nis is not None and nis >= 0:
-                result = UpdateResult("range", nis, False)
-                self.stats.range_only += 1
-            else:
-                result = UpdateResult("rejected", None if nis is None else -nis)
+                    self._widen(min(1.0, (nis - pr.maneuver_nis) / pr.maneuver_nis))
+                return UpdateResult("joint", nis, True)
+            self._aoa_miss += 1
+        nis = self._apply(np.array([range_m]), np.array([r_hat]), h_r[None, :], np.array([[rr]]), pr.gate_chi2_range)
+        if nis is not None and nis >= 0:
+            self.stats.range_only += 1
+            return UpdateResult("range", nis, False)
+        return UpdateResult("rejected", None if nis is None else -nis)
+
+    def _conclude(self, result: UpdateResult, t: float, range_m: float, aoa_rad: float | None, frame: _Frame) -> UpdateResult:
+        """After the measurement update: the counters, the restart rules, the window shift."""
+        pr = self.params
         if result.kind == "rejected":
             self.stats.rejected += 1
             self._rejected_run += 1
             self._shift_positions()
             if self._rejected_run >= pr.reinit_after and aoa_rad is not None:
-                self._initialize(t, range_m, aoa_rad, frame)
-                self.stats.reinits += 1
-                return UpdateResult("init", aoa_used=True)
+                return self._restart(t, range_m, aoa_rad, frame)
             return result
         self._rejected_run = 0
         self._range_only_run = self._range_only_run + 1 if result.kind == "range" else 0
         self.updates_since_init += 1
         if aoa_rad is not None and self._aoa_miss >= pr.reinit_after:
             # the range fits but the angle has disagreed for a second: the filter is lost on its range ring
-            self._initialize(t, range_m, aoa_rad, frame)
-            self.stats.reinits += 1
-            return UpdateResult("init", aoa_used=True)
+            return self._restart(t, range_m, aoa_rad, frame)
         self.stats.updates += 1
         self.stats.last_nis = result.nis
         if result.nis is not None:
@@ -719,6 +713,33 @@ class TargetTracker:
         self._clamp_speed()
         self._shift_positions()
         return result
+
+    def _restart(self, t: float, range_m: float, aoa_rad: float, frame: _Frame) -> UpdateResult:
+        self._initialize(t, range_m, aoa_rad, frame)
+        self.stats.reinits += 1
+        return UpdateResult("init", aoa_used=True)
+
+    def _joint_model(
+        self, range_m: float, aoa_rad: float, rr: float, cone_extra: float, r_hat: float, h_r: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(z, h(x), H, R) of the joint range + averaged-angle measurement. The angle's own noise is the white
+        part on the averaged output (the per-frame noises are states) plus ``cone_extra`` (rad^2)."""
+        a_hat, h_a = self._h_aoa()
+        z = np.array([range_m, aoa_rad])
+        hx = np.array([r_hat, a_hat])
+        H = np.array((h_r, h_a))
+        ra = (max(self.params.aoa_white_sigma_rad**2, 1e-10) * self.aoa_scale if self._n > 1 else 0.0) + cone_extra
+        R = np.array([[rr, 0.0], [0.0, ra]])
+        return z, hx, H, R
+
+    def _widen(self, k: float) -> None:
+        """Manoeuvre: the position covariance bumped by k * maneuver_pos_sigma^2, the velocity's by k * maneuver_vel_sigma^2."""
+        pr = self.params
+        self.P[0, 0] += k * pr.maneuver_pos_sigma_m**2
+        self.P[1, 1] += k * pr.maneuver_pos_sigma_m**2
+        self.P[2, 2] += k * pr.maneuver_vel_sigma_m_s**2
+        self.P[3, 3] += k * pr.maneuver_vel_sigma_m_s**2
+        self.stats.maneuvers += 1
 
     def skip_frame(self, t: float, drone_pos_ned: Sequence[float], yaw_rad: float, roll_rad: float = 0.0, pitch_rad: float = 0.0) -> None:
         """A ranging frame the firmware averaged but we never received (e.g. a logger that missed a line):
