@@ -20,7 +20,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from services.follower.tracker import TrackerParams
-from sim.evaluate.traces import wrap_pi
+from services.geometry import wrap_pi_array
+from sim.evaluate import flight as fl
 
 RANGE_REF_M = 1.5  # the working distance of the flights (1.2 m planar following distance + heights)
 AOA_SCALE_RAD = math.radians(10.0)  # feature scale of the measured angle for the ridge penalty
@@ -103,7 +104,7 @@ def fit_aoa_bias(
     if ok.sum() < 20:
         raise ValueError(f"only {int(ok.sum())} usable samples (need 20) to fit the AoA bias")
     ma, ta, mr, tr = ma[ok], ta[ok], mr[ok], tr[ok]
-    y = wrap_pi(ta - ma)
+    y = wrap_pi_array(ta - ma)
     X = design_matrix(ma, mr, aoa_degree, range_degree)
     pen = np.full(X.shape[1], ridge * len(y) / 100.0)
     pen[0] = 0.0
@@ -134,12 +135,10 @@ def fit_aoa_bias(
 def flight_samples(f, rows: np.ndarray, average_n: int = 10, antenna_height_m: float | None = None) -> tuple[np.ndarray, ...]:
     """(measured aoa rad, true averaged array angle rad, measured slant range m, true slant range m) of a
     calibration flight on the fresh rows of the boolean mask ``rows`` (stale rows dropped)."""
-    from sim.evaluate import replay_flight as rf
-
-    g = rf.setup_geometry(f, rf.PAPER_ANTENNA_OFFSET_M if antenna_height_m is None else antenna_height_m)
-    slant, avg = rf.true_measurements(f, g, average_n)
-    m = np.asarray(rows, dtype=bool) & ~rf.stale_rows(f)
-    return np.deg2rad(f.aoa_deg[m]), avg[m], f.range[m] - rf.DRIVER_RANGE_OFFSET_M, slant[m]
+    g = fl.setup_geometry(f, fl.PAPER_ANTENNA_OFFSET_M if antenna_height_m is None else antenna_height_m)
+    slant, avg = fl.true_measurements(f, g, average_n)
+    m = np.asarray(rows, dtype=bool) & ~fl.stale_rows(f)
+    return np.deg2rad(f.aoa_deg[m]), avg[m], f.range[m] - fl.DRIVER_RANGE_OFFSET_M, slant[m]
 
 
 @dataclass(frozen=True)
@@ -188,16 +187,14 @@ def block_folds(first_row: int, last_row: int, n_rows: int, folds: int = 2) -> l
 def cross_validate(f, candidates=CANDIDATES, base: TrackerParams | None = None, folds: int = 2) -> list[tuple[Candidate, float]]:
     """Scores each candidate INSIDE calibration flight ``f``: fit on the other blocks, replay the tracker on
     the held-out block (started fresh there), pooled 2-D RMS of the lab-frame target error (m). Sorted, best first."""
-    from sim.evaluate import replay_flight as rf
-
-    base = rf.DEFAULT_PARAMS if base is None else base
+    base = fl.DEFAULT_PARAMS if base is None else base
     scores = []
     for c in candidates:
         sq = []
         p = c.params(base)
-        for fit_rows, ev in block_folds(rf.FIRST_ROW, rf.LAST_ROW, len(f.t), folds):
+        for fit_rows, ev in block_folds(fl.FIRST_ROW, fl.LAST_ROW, len(f.t), folds):
             cal = fit_flight_calibration(f, fit_rows, c, p.average_n)
-            est = rf.run_tracker(f, p, cal, rows=ev)["est"]
+            est = fl.run_tracker(f, p, cal, rows=ev)["est"]
             e = (est - f.target[:, :2])[ev]
             e = e[np.all(np.isfinite(e), axis=1)]
             sq.append(np.sum(e**2, axis=1))
@@ -221,12 +218,10 @@ def select_flight_calibration(calibration_flight, candidates=CANDIDATES, base: T
 
     Returns (AoaBiasModel, TrackerParams, Candidate, cv scores). Nothing here sees the reported flight.
     """
-    from sim.evaluate import replay_flight as rf
-
-    base = rf.DEFAULT_PARAMS if base is None else base
+    base = fl.DEFAULT_PARAMS if base is None else base
     scores = cross_validate(calibration_flight, candidates, base)
     best = scores[0][0]
     p = best.params(base)
     rows = np.zeros(len(calibration_flight.t), dtype=bool)
-    rows[rf.FIRST_ROW : rf.LAST_ROW] = True
+    rows[fl.FIRST_ROW : fl.LAST_ROW] = True
     return fit_flight_calibration(calibration_flight, rows, best, p.average_n), p, best, scores
