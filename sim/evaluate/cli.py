@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from sim.evaluate.run_folder import _clean, default_run_dir, write_run_folder
+from sim.evaluate.run_folder import default_run_dir, json_safe, write_run_folder
 from sim.scenarios import ScenarioError, add_run_arguments
 
 
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         summary["run_dir"] = str(out)
         print(f"run folder: {out}", file=sys.stderr)
     if args.json:
-        sys.stdout.write(json.dumps(_clean(summary)) + "\n")
+        sys.stdout.write(json.dumps(json_safe(summary)) + "\n")
     else:
         from sim.evaluate.terminal import summary_table
 

@@ -24,15 +24,18 @@ def default_run_dir(scenario_name: str, root: str | Path = "runs", now: float | 
     return p
 
 
-def _clean(obj: Any) -> Any:
-    """JSON-safe copy: NaN/inf become null."""
+def json_safe(obj: Any) -> Any:
+    """JSON-safe copy: NaN/inf become null, dict keys strings, tuples lists."""
     if isinstance(obj, float):
         return obj if obj == obj and abs(obj) != float("inf") else None
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [json_safe(v) for v in obj]
     return obj
+
+
+_clean = json_safe  # the old name, until sim/launcher.py imports json_safe
 
 
 def write_run_folder(
@@ -54,6 +57,6 @@ def write_run_folder(
     doc = {"source": source, "scenario": scenario, "summary": summary, "runs": per_seed}
     if extra:
         doc.update(extra)
-    (out / "metrics.json").write_text(json.dumps(_clean(doc), indent=2, sort_keys=False) + "\n")
+    (out / "metrics.json").write_text(json.dumps(json_safe(doc), indent=2, sort_keys=False) + "\n")
     (out / "report.md").write_text(render_report(scenario, summary, per_seed, [str(p) for p in written], source, appendix))
     return out
