@@ -33,7 +33,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from schemas import TruthPose, UwbMeasurement, VehicleState
+from schemas import TruthPose, VehicleState
 
 
 class ExternalWorld:
@@ -91,7 +91,7 @@ class ExternalWorld:
         """Advances by one dt; returns ``(t, truth_vehicle, truth_target, uwb_due, uwb)`` stamped with the
         scenario's time (truths every state period, None before the first vehicle state; the UWB block every
         block period: ``uwb`` None for a dropout or while there is no vehicle state yet)."""
-        from sim.world import yaw_quat
+        from services.geometry import quat_from_euler
 
         n = self.n = self.n + 1
         t = self.t = n * self.dt_s
@@ -111,7 +111,7 @@ class ExternalWorld:
                 if self.state_t is not None and t - self.state_t > self.stale_after_s:
                     self.stale_blocks += 1
                 pos, _vel, yaw = self._w._target_pose(t)
-                q = yaw_quat(float(s.yaw_rad)) if self._yaw_only else s.q
+                q = quat_from_euler(0.0, 0.0, float(s.yaw_rad)) if self._yaw_only else s.q
                 uwb = self._w.sensor.measure(t, self.block, self.antenna_xyz(), q, pos, yaw)
         return t, tv, tt, due, uwb
 
@@ -127,17 +127,17 @@ def body_external(ctx, sc) -> None:
     from schemas import SimClock
     from schemas.keys import SIM_CLOCK, alive_key
     from sim.world import follower_config
-    from sim.world_service import BlockingPublisher, FollowerWatch
+    from sim.world_service import FollowerWatch
 
     s = ctx.settings
     if s.speed != 1.0:
         ctx.log.warning("an external vehicle runs at 1x on the wall clock; ignoring speed %g", s.speed)
     world = ExternalWorld(sc, s.seed, state_period_s=1.0 / s.state_rate_hz, follower_cfg=follower_config(sc))
     bus = ctx.bus
-    p_clock = BlockingPublisher(bus, SIM_CLOCK, SimClock)
-    p_uwb = BlockingPublisher(bus, "uwb/measurement")
-    p_tv = BlockingPublisher(bus, "truth/vehicle")
-    p_tt = BlockingPublisher(bus, "truth/target")
+    p_clock = bus.publisher(SIM_CLOCK, block=True)
+    p_uwb = bus.publisher("uwb/measurement", block=True)
+    p_tv = bus.publisher("truth/vehicle", block=True)
+    p_tt = bus.publisher("truth/target", block=True)
     lock = threading.Lock()
     latest: dict = {"state": None, "n": 0}
 
@@ -364,9 +364,9 @@ def check_px4_args(args) -> str | None:
         p = Path(args.px4_ulog)
         if not p.exists():
             return f"setting `px4_ulog` (--px4-ulog): {p}: no such file or folder"
-        try:
-            import pyulog  # noqa: F401
-        except ImportError:
+        import importlib.util
+
+        if importlib.util.find_spec("pyulog") is None:
             return "--px4-ulog needs pyulog: pip install -e '.[px4]'"
     return None
 

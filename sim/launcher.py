@@ -32,6 +32,7 @@ import warnings
 from pathlib import Path
 
 from services.runtime.ports import free_port, free_udp_port, wait_port
+from services.runtime.procs import stop_process_groups
 from services.viewer.links import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 from sim.evaluate.cli import OutDirError, check_out_dir
 from sim.evaluate.terminal import progress_line, summary_table, tail
@@ -79,21 +80,10 @@ class Child:
         return self.proc.poll() is None
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
-        """SIGINT, then SIGTERM, then SIGKILL; returns the exit status."""
-        for sig, wait in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            if self.proc.poll() is not None:
-                break
-            try:
-                os.killpg(self.proc.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                self.proc.wait(wait)
-            except subprocess.TimeoutExpired:
-                continue
-        rc = self.proc.poll()
+        """SIGTERM to its process group, then SIGKILL after ``timeout_s``; returns the exit status."""
+        stop_process_groups([self.proc], timeout_s)
         self._log.close()
-        return rc
+        return self.proc.poll()
 
 
 def uwbf_argv(*args: str) -> list[str]:

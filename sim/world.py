@@ -1,7 +1,11 @@
 """The simulated world: vehicle model + target + UWB sensor stepped together at a fixed dt. Pure.
 
 ``World(scenario, seed)`` owns the three parts, each with its own random stream derived from the seed
-(numpy SeedSequence), so a run is reproducible per seed whatever the caller does with the outputs.
+(numpy SeedSequence), so a run is reproducible per seed whatever the caller does with the outputs. One of
+several vehicles in one simulation (sim/fleet.py) is ``World(scenario, seed, vehicle_index=k,
+offset_ned_m=d)``: its drone starts and its target moves displaced by ``d`` in the same world NED frame, and
+its three streams are the seed's child ``2 + k`` spawned once more (vehicle 0's are the seed's children
+0-2, exactly those of a single-vehicle run).
 ``world.step()`` advances physics by ``dt_s`` (0.01 s) and returns what is due at the new time: the UWB block
 (every 0.1 s, block index counting from 1), the vehicle's published state and the truth (50 Hz), and the
 vehicle's events. Setpoints and commands go to the vehicle model; a command's result comes back as a
@@ -16,12 +20,12 @@ AoA = atan2(dy, dx) - yaw), where it is given the heading only.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from schemas import TruthPose, UwbMeasurement, VehicleCommand, VehicleEvent, VehicleSetpoint, VehicleState
+from services.geometry import quat_from_euler
 from sim.scenarios import Scenario
 
 
@@ -70,8 +74,15 @@ def _pose_floats_of(target):
     return pose_floats
 
 
-def yaw_quat(yaw_rad: float) -> tuple[float, float, float, float]:
-    return (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
+def _displaced(pose_floats, offset_ned_m: tuple[float, float, float]):
+    """``pose_floats`` of a target moved by ``offset_ned_m`` (m, world NED); velocity and heading unchanged."""
+    ox, oy, oz = offset_ned_m
+
+    def moved(t: float):
+        (x, y, z), vel, yaw = pose_floats(t)
+        return (x + ox, y + oy, z + oz), vel, yaw
+
+    return moved
 
 
 class WorldOutput:
@@ -90,10 +101,14 @@ class WorldOutput:
         self.uwb: UwbMeasurement | None = None
 
 
-def _vehicle_params(table: dict[str, Any]):
+def _vehicle_params(table: dict[str, Any], offset_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)):
     from sim.vehicle import VehicleParams
 
     table = dict(table or {})
+    if any(offset_ned_m):
+        start = table.get("initial_position_ned_m", (0.0, 0.0, 0.0))
+        if isinstance(start, (list, tuple)) and len(start) == 3:  # a bad one is reported by VehicleParams.check
+            table["initial_position_ned_m"] = tuple(float(a) + float(b) for a, b in zip(start, offset_ned_m))
     if hasattr(VehicleParams, "from_cfg"):
         return VehicleParams.from_cfg(table)
     return VehicleParams(**table)
@@ -112,6 +127,8 @@ class World:
         antenna_height_m: float | None = None,
         tag_height_m: float | None = None,
         follower_cfg=None,
+        vehicle_index: int = 0,
+        offset_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
         from sim.sensors import build_uwb_sensor
         from sim.targets import build_target
@@ -136,12 +153,20 @@ class World:
         # the paper's simulated sensor read AoA = atan2(dy, dx) - yaw: with aoa_geometry "planar" the sensor
         # is given the heading only (no roll / pitch), so the body's tilt in turns does not bias the angle
         self._yaw_only_attitude = sensor_cfg.get("aoa_geometry") == "planar"
+        if vehicle_index < 0:
+            raise ValueError(f"vehicle_index must be >= 0, not {vehicle_index}")
+        self.vehicle_index = int(vehicle_index)
+        self.offset_ned_m = tuple(float(v) for v in offset_ned_m)
         ss = np.random.SeedSequence(self.seed)
+        if vehicle_index > 0:
+            ss = np.random.SeedSequence(self.seed, spawn_key=(2 + self.vehicle_index,))
         rv, rt, rs = (np.random.default_rng(s) for s in ss.spawn(3))
-        self.vehicle = VehicleModel(_vehicle_params(scenario.vehicle), rv)
+        self.vehicle = VehicleModel(_vehicle_params(scenario.vehicle, self.offset_ned_m), rv)
         self.target = build_target(target_cfg, rt)
         self.sensor = build_uwb_sensor(sensor_cfg, rs)
         self._pose_floats = _pose_floats_of(self.target)
+        if any(self.offset_ned_m):
+            self._pose_floats = _displaced(self._pose_floats, self.offset_ned_m)
         self._pose_t: float | None = None
         self._pose = None
         self.n = 0  # steps taken
@@ -203,8 +228,7 @@ class World:
 
     def target_truth(self, t: float) -> TruthPose:
         (x, y, z), (vx, vy, vz), yaw = self._target_pose(t)
-        h = 0.5 * yaw
-        return TruthPose(stamp=t, x_m=x, y_m=y, z_m=z, q=(math.cos(h), 0.0, 0.0, math.sin(h)), yaw_rad=yaw,
+        return TruthPose(stamp=t, x_m=x, y_m=y, z_m=z, q=quat_from_euler(0.0, 0.0, yaw), yaw_rad=yaw,
                          vx_m_s=vx, vy_m_s=vy, vz_m_s=vz, body="target")
 
     def antenna_position(self) -> np.ndarray:
@@ -222,5 +246,5 @@ class World:
 
     def measure(self, t: float) -> UwbMeasurement | None:
         pos, _vel, yaw = self._target_pose(t)
-        q = yaw_quat(float(self.vehicle.yaw_rad)) if self._yaw_only_attitude else self.vehicle.q
+        q = quat_from_euler(0.0, 0.0, float(self.vehicle.yaw_rad)) if self._yaw_only_attitude else self.vehicle.q
         return self.sensor.measure(t, self.block, self._antenna_xyz(), q, pos, yaw)

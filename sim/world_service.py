@@ -41,7 +41,7 @@ import msgspec
 
 from schemas import SimClock
 from schemas.keys import SIM_CLOCK, alive_key
-from services.runtime import Bus, CommonSettings, Publisher, ServiceContext, load_settings, run_service
+from services.runtime import CommonSettings, ServiceContext, load_settings, run_service
 from sim.scenarios import ScenarioError
 
 NAME = "sim-world"
@@ -161,28 +161,6 @@ class FollowerWatch:
             beat_at = time.monotonic() + heartbeat_s
 
 
-class BlockingPublisher(Publisher):
-    """A publisher whose samples are never dropped under congestion (Zenoh BLOCK): the simulated world waits
-    for the bus instead of losing UWB blocks or states under load, as sim time is its own to hold back."""
-
-    def __init__(self, bus: Bus, topic_or_key: str, msg_type: type | None = None) -> None:  # noqa: D107
-        import zenoh
-
-        from schemas.codec import encoding_for
-
-        key = bus.key(topic_or_key)
-        self._bus = bus
-        self.key = key
-        self.msg_type = msg_type or bus._type_of(key, None)
-        self._pub = bus.session.declare_publisher(
-            key,
-            encoding=zenoh.Encoding(encoding_for(self.msg_type, bus.fmt)),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-            express=True,
-        )
-        bus._pubs.append(self)
-
-
 def body(ctx: ServiceContext, sc) -> None:
     from sim.world import World, follower_config
 
@@ -196,12 +174,12 @@ def body(ctx: ServiceContext, sc) -> None:
     bus = ctx.bus
     if s.devices:
         return body_devices(ctx, sc, world)
-    p_clock = BlockingPublisher(bus, SIM_CLOCK, SimClock)
-    p_uwb = BlockingPublisher(bus, "uwb/measurement")
-    p_state = BlockingPublisher(bus, "vehicle/state")
-    p_event = BlockingPublisher(bus, "vehicle/event")
-    p_tv = BlockingPublisher(bus, "truth/vehicle")
-    p_tt = BlockingPublisher(bus, "truth/target")
+    p_clock = bus.publisher(SIM_CLOCK, block=True)
+    p_uwb = bus.publisher("uwb/measurement", block=True)
+    p_state = bus.publisher("vehicle/state", block=True)
+    p_event = bus.publisher("vehicle/event", block=True)
+    p_tv = bus.publisher("truth/vehicle", block=True)
+    p_tt = bus.publisher("truth/target", block=True)
     q_sp = bus.queue("vehicle/setpoint", maxlen=100)
     q_cmd = bus.queue("vehicle/command", maxlen=100)
     watch = FollowerWatch(nudge_s=s.lead_nudge_s)
@@ -300,7 +278,7 @@ def body_devices(ctx: ServiceContext, sc, world) -> None:
     s: Settings = ctx.settings
     if s.speed != 1.0:
         ctx.log.warning("device level runs at 1x on the wall clock (real drivers read real ports); ignoring speed %g", s.speed)
-    p_clock = BlockingPublisher(ctx.bus, SIM_CLOCK, SimClock)  # progress and the end only: services run on the wall clock
+    p_clock = ctx.bus.publisher(SIM_CLOCK, block=True)  # progress and the end only: services run on the wall clock
     niced = raise_priority(s.devices_nice, ctx.log)  # before the emulators' threads start: they inherit it
     watch = FollowerWatch()
     live_sub = ctx.session.liveliness().declare_subscriber(alive_key(s.vehicle, "follower"), watch.on_token, history=True)
