@@ -18,39 +18,41 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import get_args
 
-from services.px4_gateway.modes import AUTO_SUB_MODES, MAIN_AUTO
+from pymavlink.dialects.v20 import common as mavlink
 
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
+from schemas.vehicle import CommandResult
+from services.px4_gateway.modes import AUTO_SUB_MODES, MAIN_AUTO, MAIN_OFFBOARD
 
-MAV_RESULT_NAMES = {
-    0: "accepted",
-    1: "temporarily_rejected",
-    2: "denied",
-    3: "unsupported",
-    4: "failed",
-    5: "in_progress",
-    6: "cancelled",
-}
-MAV_RESULT_IN_PROGRESS = 5
+# MAVLink's MAV_RESULT_CANCELLED (common.xml: a command cancelled by COMMAND_CANCEL); pymavlink 2.4.50 lacks it
+MAV_RESULT_CANCELLED = getattr(mavlink, "MAV_RESULT_CANCELLED", 6)
+
+
+def _result_names() -> dict[int, str]:
+    """MAV_RESULT code -> schemas CommandResult, from pymavlink's enum (MAV_RESULT_DENIED -> "denied")."""
+    known = set(get_args(CommandResult))
+    names = {code: e.name.removeprefix("MAV_RESULT_").lower() for code, e in mavlink.enums["MAV_RESULT"].items()}
+    names[MAV_RESULT_CANCELLED] = "cancelled"
+    return {code: name for code, name in sorted(names.items()) if name in known}
+
+
+MAV_RESULT_NAMES: dict[int, str] = _result_names()
+MAV_RESULT_CODES: dict[str, int] = {name: code for code, name in MAV_RESULT_NAMES.items()}
 
 _NAN = math.nan
 _LOITER = next(k for k, v in AUTO_SUB_MODES.items() if v == "LOITER")
+_CUSTOM = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)  # DO_SET_MODE p1: p2/p3 are PX4's main/sub mode
 
 
 def command_for_action(action: str) -> tuple[int, tuple[float, float, float, float, float, float, float]]:
     """(MAV_CMD, params p1..p7) of a VehicleCommand action; raises KeyError for an unknown action."""
     table = {
-        "arm": (MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
-        "disarm": (MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
-        "offboard": (MAV_CMD_DO_SET_MODE, (1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
-        "hold": (MAV_CMD_DO_SET_MODE, (1.0, float(MAIN_AUTO), float(_LOITER), 0.0, 0.0, 0.0, 0.0)),
-        "land": (MAV_CMD_NAV_LAND, (_NAN,) * 7),
+        "arm": (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        "disarm": (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        "offboard": (mavlink.MAV_CMD_DO_SET_MODE, (_CUSTOM, float(MAIN_OFFBOARD), 0.0, 0.0, 0.0, 0.0, 0.0)),
+        "hold": (mavlink.MAV_CMD_DO_SET_MODE, (_CUSTOM, float(MAIN_AUTO), float(_LOITER), 0.0, 0.0, 0.0, 0.0)),
+        "land": (mavlink.MAV_CMD_NAV_LAND, (_NAN,) * 7),
     }
     return table[action]
 
@@ -144,7 +146,7 @@ class CommandTracker:
         if p is None:
             return False
         p.acks.append(int(result))
-        if int(result) == MAV_RESULT_IN_PROGRESS:
+        if int(result) == mavlink.MAV_RESULT_IN_PROGRESS:
             if p.in_progress_since is None:
                 p.in_progress_since = now
         elif p.settle_until is None:

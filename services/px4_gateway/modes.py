@@ -33,8 +33,9 @@ AUTO_SUB_MODES: dict[int, str] = {
 }
 POSCTL_SUB_MODES: dict[int, str] = {0: "POSCTL", 1: "POSCTL.ORBIT", 2: "POSCTL.SLOW"}
 
-MAIN_AUTO = 4
 MAIN_POSCTL = 3
+MAIN_AUTO = 4
+MAIN_OFFBOARD = 6
 
 
 def split_custom_mode(custom_mode: int) -> tuple[int, int]:

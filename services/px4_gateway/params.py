@@ -9,14 +9,10 @@ from __future__ import annotations
 import math
 import struct
 
-MAV_PARAM_TYPE_UINT8 = 1
-MAV_PARAM_TYPE_INT8 = 2
-MAV_PARAM_TYPE_UINT16 = 3
-MAV_PARAM_TYPE_INT16 = 4
-MAV_PARAM_TYPE_UINT32 = 5
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
-INT_TYPES = {1, 2, 3, 4, 5, 6, 7, 8}
+from pymavlink.dialects.v20 import common as mavlink
+
+# the integer MAV_PARAM_TYPEs (UINT8 ... INT64): byte-packed on the wire
+INT_TYPES = frozenset(code for code, e in mavlink.enums["MAV_PARAM_TYPE"].items() if "INT" in e.name)
 
 SAFETY_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "EKF2_EV_CTRL", "EKF2_HGT_REF")
 
@@ -40,7 +36,7 @@ def decode_param_value(value: float, param_type: int) -> int | float:
     """A PARAM_VALUE's value as int (integer types, byte-packed) or float (REAL32)."""
     if int(param_type) in INT_TYPES:
         n = unpack_int(value)
-        if param_type == MAV_PARAM_TYPE_UINT32 and n < 0:
+        if param_type == mavlink.MAV_PARAM_TYPE_UINT32 and n < 0:
             n += 1 << 32
         return n
     return float(value)
@@ -49,8 +45,8 @@ def decode_param_value(value: float, param_type: int) -> int | float:
 def encode_param_value(value: int | float) -> tuple[float, int]:
     """(wire float, MAV_PARAM_TYPE) of a Python int (INT32, byte-packed) or float (REAL32)."""
     if isinstance(value, bool) or isinstance(value, int):
-        return pack_int(int(value)), MAV_PARAM_TYPE_INT32
-    return float(value), MAV_PARAM_TYPE_REAL32
+        return pack_int(int(value)), mavlink.MAV_PARAM_TYPE_INT32
+    return float(value), mavlink.MAV_PARAM_TYPE_REAL32
 
 
 def param_id_str(raw: str | bytes) -> str:

@@ -19,6 +19,8 @@ from typing import Annotated, Literal
 os.environ.setdefault("MAVLINK20", "1")
 
 import msgspec  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+from pymavlink.dialects.v20.common import MAV_COMP_ID_ONBOARD_COMPUTER, MAV_TYPE_GCS  # noqa: E402  (Settings has a field `mavlink`)
 
 from schemas.vehicle import VehicleEvent, VehicleSetpoint  # noqa: E402
 from services.px4_gateway.commands import CommandTracker, Outcome, Pending  # noqa: E402
@@ -30,14 +32,6 @@ from services.px4_gateway.telemetry import TelemetryAssembler  # noqa: E402
 from services.runtime import CommonSettings, RateLimitedLog, ServiceContext, load_settings, run_service  # noqa: E402
 
 NAME = "px4-gateway"
-MAV_AUTOPILOT_INVALID = 8
-MAV_STATE_ACTIVE = 4
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-MAVLINK_MSG_ID_HOME_POSITION = 242
-MAV_ESTIMATOR_TYPE_VISION = 2
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_BODY_FRD = 12
 
 Pos = Annotated[float, msgspec.Meta(gt=0)]
 
@@ -47,9 +41,9 @@ class Settings(CommonSettings, kw_only=True, forbid_unknown_fields=True):
 
     mavlink: Annotated[str, msgspec.Meta(description="flight-controller link: serial:DEV:BAUD, udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT")] = "udpin:0.0.0.0:14540"
     forward: Annotated[list[str], msgspec.Meta(description="ground-station links to relay, e.g. udpout:127.0.0.1:14550")] = []
-    heartbeat_type: Annotated[int, msgspec.Meta(ge=0, le=255, description="MAV_TYPE of our HEARTBEAT (6 GCS: PX4 then sends STATUSTEXT)")] = 6
+    heartbeat_type: Annotated[int, msgspec.Meta(ge=0, le=255, description="MAV_TYPE of our HEARTBEAT (6 GCS: PX4 then sends STATUSTEXT)")] = MAV_TYPE_GCS
     system_id: Annotated[int, msgspec.Meta(ge=1, le=255)] = 245
-    component_id: Annotated[int, msgspec.Meta(ge=1, le=255, description="191 MAV_COMP_ID_ONBOARD_COMPUTER")] = 191
+    component_id: Annotated[int, msgspec.Meta(ge=1, le=255, description="191 MAV_COMP_ID_ONBOARD_COMPUTER")] = MAV_COMP_ID_ONBOARD_COMPUTER
     target_system: Annotated[int, msgspec.Meta(ge=1, le=255)] = 1
     target_component: Annotated[int, msgspec.Meta(ge=0, le=255)] = 1
     state_rate_hz: Annotated[float, msgspec.Meta(ge=1.0, le=100.0, description="vehicle/state rate (Hz), also the requested position/attitude rate")] = 50.0
@@ -264,9 +258,9 @@ class Gateway:
         pose_cov[0], pose_cov[6], pose_cov[11] = v.position_variance_m2
         pose_cov[15], pose_cov[18], pose_cov[20] = v.angle_variance_rad2
         vel_cov = [nan] + [0.0] * 20
-        ok = self.fc.send("odometry", int(v.stamp * 1e6), MAV_FRAME_LOCAL_NED, MAV_FRAME_BODY_FRD, v.x_m, v.y_m, v.z_m,
-                          list(v.q), nan, nan, nan, nan, nan, nan, pose_cov, vel_cov, v.reset_counter,
-                          MAV_ESTIMATOR_TYPE_VISION, 100)
+        ok = self.fc.send("odometry", int(v.stamp * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                          v.x_m, v.y_m, v.z_m, list(v.q), nan, nan, nan, nan, nan, nan, pose_cov, vel_cov, v.reset_counter,
+                          mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
         if ok:
             self.counts["vision_forwarded"] += 1
 
@@ -406,21 +400,23 @@ class Gateway:
         mono = time.monotonic()
         if self.s.request_rates:
             period_us = 1e6 / self.s.state_rate_hz
-            for msg_id, interval in ((32, period_us), (31, period_us), (30, period_us), (245, 200_000.0), (1, 200_000.0),
-                                     (MAVLINK_MSG_ID_HOME_POSITION, 1_000_000.0)):
-                self.fc.send("command_long", self.s.target_system, self.s.target_component, MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                             float(msg_id), float(interval), 0.0, 0.0, 0.0, 0.0, 0.0)
+            streams = ((mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, period_us), (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, period_us),
+                       (mavlink.MAVLINK_MSG_ID_ATTITUDE, period_us), (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200_000.0),
+                       (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 200_000.0), (mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1_000_000.0))
+            for msg_id, interval_us in streams:
+                self.fc.send("command_long", self.s.target_system, self.s.target_component, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                             float(msg_id), float(interval_us), 0.0, 0.0, 0.0, 0.0, 0.0)
             # the home position now (PX4 answers with HOME_POSITION if it has a global home; the 1 Hz stream
             # above then carries the new home set at arming)
-            self.fc.send("command_long", self.s.target_system, self.s.target_component, MAV_CMD_REQUEST_MESSAGE, 0,
-                         float(MAVLINK_MSG_ID_HOME_POSITION), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            self.fc.send("command_long", self.s.target_system, self.s.target_component, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                         float(mavlink.MAVLINK_MSG_ID_HOME_POSITION), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self.start_param_check(mono)
 
     # --- main loop ----------------------------------------------------------------------------------------
     def run(self) -> None:
         s = self.s
         ctx = self.ctx
-        if s.heartbeat_type != 6:
+        if s.heartbeat_type != MAV_TYPE_GCS:
             self.log.warning("heartbeat_type %d is not MAV_TYPE_GCS (6): PX4 may send no STATUSTEXT on this link, so "
                              "command results will come without their reasons", s.heartbeat_type)
         self.log.info("link %s, setpoint limits %s, environment %s (vision expected: %s)", s.mavlink, self.limits,
@@ -433,12 +429,11 @@ class Gateway:
         for t in threads:
             t.start()
         next_hb = 0.0
-        was_ok = False
         for now in ctx.periodic(1.0 / s.state_rate_hz):
             mono = time.monotonic()
             if mono >= next_hb:
                 next_hb = mono + 1.0
-                self.fc.send("heartbeat", s.heartbeat_type, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE)
+                self.fc.send("heartbeat", s.heartbeat_type, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
             if self._connected_flag.is_set():
                 self._connected_flag.clear()
                 if self.tel.link_ok:
@@ -466,8 +461,6 @@ class Gateway:
             if state is not None and (link_ok or mono - self.last_state_pub >= 1.0):
                 self.last_state_pub = mono
                 self.pub_state.put(state)
-            if was_ok != link_ok:
-                was_ok = link_ok
             self.update_health(now, state)
         for t in threads:
             t.join(timeout=1.0)

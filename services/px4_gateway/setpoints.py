@@ -6,26 +6,26 @@ Frame: MAV_FRAME_LOCAL_NED (x north, y east, z down, m; yaw 0 north, clockwise, 
 
 from __future__ import annotations
 
+import functools
 import math
+import operator
 from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
 
 from schemas.vehicle import VehicleSetpoint
 
-# POSITION_TARGET_TYPEMASK bits: a set bit means "ignore this field"
-IGNORE_X = 1
-IGNORE_Y = 2
-IGNORE_Z = 4
-IGNORE_VX = 8
-IGNORE_VY = 16
-IGNORE_VZ = 32
-IGNORE_AX = 64
-IGNORE_AY = 128
-IGNORE_AZ = 256
-IGNORE_YAW = 1024
-IGNORE_YAW_RATE = 2048
-IGNORE_ACCEL = IGNORE_AX | IGNORE_AY | IGNORE_AZ
-
-MAV_FRAME_LOCAL_NED = 1
+# POSITION_TARGET_TYPEMASK: a set bit means "ignore this field"
+IGNORE_X = mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
+IGNORE_Y = mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+IGNORE_Z = mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+IGNORE_VX = mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+IGNORE_VY = mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+IGNORE_VZ = mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+IGNORE_ACCEL = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
+IGNORE_YAW = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+IGNORE_YAW_RATE = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
 _FIELD_BITS = (
     ("x_m", IGNORE_X),
@@ -37,6 +37,7 @@ _FIELD_BITS = (
     ("yaw_rad", IGNORE_YAW),
     ("yaw_rate_rad_s", IGNORE_YAW_RATE),
 )
+_IGNORE_ALL = functools.reduce(operator.or_, (bit for _, bit in _FIELD_BITS), IGNORE_ACCEL)  # controls no axis
 
 
 def type_mask(sp: VehicleSetpoint) -> int:
@@ -59,7 +60,7 @@ def position_target_args(sp: VehicleSetpoint) -> tuple:
     """(frame, type_mask, x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate) for
     ``set_position_target_local_ned_send`` after time_boot_ms, target system and component. Ignored fields are 0."""
     return (
-        MAV_FRAME_LOCAL_NED,
+        mavlink.MAV_FRAME_LOCAL_NED,
         type_mask(sp),
         _or0(sp.x_m), _or0(sp.y_m), _or0(sp.z_m),
         _or0(sp.vx_m_s), _or0(sp.vy_m_s), _or0(sp.vz_m_s),
@@ -119,30 +120,7 @@ def check_setpoint(sp: VehicleSetpoint, limits: SetpointLimits) -> str | None:
             return f"altitude {alt:.2f} m > max {limits.max_altitude_m:.2f} m"
     if sp.yaw_rate_rad_s is not None and _over(abs(sp.yaw_rate_rad_s), limits.max_yaw_rate_rad_s):
         return f"yaw rate {abs(sp.yaw_rate_rad_s):.2f} rad/s > max {limits.max_yaw_rate_rad_s:.2f} rad/s"
-    if type_mask(sp) & 0xFFF == (IGNORE_X | IGNORE_Y | IGNORE_Z | IGNORE_VX | IGNORE_VY | IGNORE_VZ | IGNORE_ACCEL | IGNORE_YAW | IGNORE_YAW_RATE):
+    if type_mask(sp) == _IGNORE_ALL:
         return "the setpoint controls no axis"
     return None
 
-
-def setpoint_from_mask(type_mask_: int, x: float, y: float, z: float, vx: float, vy: float, vz: float,
-                       yaw: float, yaw_rate: float, stamp: float, source: str = "mavlink") -> VehicleSetpoint | None:
-    """The inverse (for the vehicle emulator): a VehicleSetpoint with the fields the mask does not ignore.
-
-    None if the combination is one PX4 rejects (x without y, vx without vy, nothing controlled, NaN in a used field).
-    """
-    vals = {"x_m": x, "y_m": y, "z_m": z, "vx_m_s": vx, "vy_m_s": vy, "vz_m_s": vz, "yaw_rad": yaw, "yaw_rate_rad_s": yaw_rate}
-    fields: dict[str, float | None] = {}
-    for name, bit in _FIELD_BITS:
-        v = vals[name]
-        if type_mask_ & bit:
-            fields[name] = None
-        else:
-            if v is None or not math.isfinite(v):
-                return None
-            fields[name] = float(v)
-    try:
-        sp = VehicleSetpoint(stamp=max(0.0, stamp), source=source, **fields)
-        sp.validate()
-    except (ValueError, TypeError):
-        return None
-    return sp

@@ -9,40 +9,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from schemas.vehicle import VehicleEvent, VehicleState
+from services.geometry import euler_from_quat, quat_from_euler, wrap_pi
 from services.px4_gateway.modes import decode_custom_mode
 
-MAV_AUTOPILOT_INVALID = 8
-MAV_TYPE_GCS = 6
-MAV_MODE_FLAG_SAFETY_ARMED = 128
 STATUSTEXT_CHUNK = 50
 
-LANDED_STATES = {0: "undefined", 1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}
-
-
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of the ZYX (yaw, pitch, roll) rotation body FRD -> NED."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
-
-
-def quaternion_to_euler(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) rad of a (w, x, y, z) quaternion body FRD -> NED."""
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def wrap_pi(a: float) -> float:
-    """An angle in (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2 * math.pi)
-    if a <= 0:
-        a += 2 * math.pi
-    return a - math.pi
+# EXTENDED_SYS_STATE.landed_state -> schemas LandedState (MAV_LANDED_STATE_IN_AIR -> "in_air")
+LANDED_STATES: dict[int, str] = {code: e.name.removeprefix("MAV_LANDED_STATE_").lower()
+                                 for code, e in mavlink.enums["MAV_LANDED_STATE"].items() if not e.name.endswith("_ENUM_END")}
 
 
 class StatusTextAssembler:
@@ -123,7 +100,7 @@ class TelemetryAssembler:
             src = msg.get_srcSystem()
         except AttributeError:
             src = self.target_system
-        return src == self.target_system and msg.autopilot != MAV_AUTOPILOT_INVALID and msg.type != MAV_TYPE_GCS
+        return src == self.target_system and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID and msg.type != mavlink.MAV_TYPE_GCS
 
     def on_message(self, msg, now: float) -> list[VehicleEvent]:
         """Feeds one message; returns the events it causes (mode change, link restored, status text)."""
@@ -140,7 +117,7 @@ class TelemetryAssembler:
             self.last_heartbeat = now
             self.base_mode = int(msg.base_mode)
             self.system_status = int(msg.system_status)
-            armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             if armed and not self.armed and self._armed_known and self.home_source != "home_position":
                 p = self._pos
                 if p is not None and all(math.isfinite(v) for v in (p.x, p.y, p.z)):
@@ -208,10 +185,10 @@ class TelemetryAssembler:
             q = tuple(c / n for c in q) if n > 0 else None
         roll = pitch = yaw = 0.0
         if q is not None:
-            roll, pitch, yaw = quaternion_to_euler(q)
+            roll, pitch, yaw = euler_from_quat(q)
         elif self._att is not None and all(math.isfinite(v) for v in self._att[1:]):
             _, roll, pitch, yaw = self._att
-            q = euler_to_quaternion(roll, pitch, yaw)
+            q = quat_from_euler(roll, pitch, yaw)
         if q is None:
             q = (1.0, 0.0, 0.0, 0.0)
         return VehicleState(

@@ -1,6 +1,6 @@
 """Channel schemas in the JSON Schema subset Foxglove reads, and a check of that subset (pure: dicts in, dicts out).
 
-What Foxglove documents and does (looked up for issue 20):
+What Foxglove documents and does:
 
 - Foxglove's "Custom schema encodings" page (docs.foxglove.dev/docs/getting-started/custom/custom-schema-encodings):
   JSON data uses schema encoding ``jsonschema`` and message encoding ``json``; the schema "must be a JSON Schema

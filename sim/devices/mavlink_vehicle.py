@@ -28,9 +28,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from schemas.vehicle import VehicleEvent, VehicleSetpoint  # noqa: E402
-from services.px4_gateway.modes import AUTO_SUB_MODES, MAIN_AUTO, decode_mode, make_custom_mode  # noqa: E402
-from services.px4_gateway.params import INT_TYPES, encode_param_value, param_id_str, unpack_int  # noqa: E402
-from services.px4_gateway.setpoints import MAV_FRAME_LOCAL_NED, setpoint_from_mask  # noqa: E402
+from services.geometry import euler_from_quat  # noqa: E402
+from services.px4_gateway.commands import MAV_RESULT_CODES  # noqa: E402
+from sim.devices import px4_wire as W  # noqa: E402
 
 log = logging.getLogger("uwbf.sim.mavlink_vehicle")
 
@@ -62,8 +62,6 @@ EXTRA_PARAMS: dict[str, float | int] = {
     "COM_RC_IN_MODE": 1,
     "SYS_HITL": 0,
 }
-LANDED_CODES = {"undefined": 0, "on_ground": 1, "in_air": 2, "takeoff": 3, "landing": 4}
-RESULT_CODES = {"accepted": 0, "temporarily_rejected": 1, "denied": 2, "unsupported": 3, "failed": 4, "in_progress": 5, "cancelled": 6}
 CAPABILITIES = (
     ML.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | ML.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | ML.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     | ML.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | ML.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | ML.MAV_PROTOCOL_CAPABILITY_FTP
@@ -72,9 +70,9 @@ CAPABILITIES = (
     | ML.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | ML.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | ML.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
 PX4_VERSION = (1 << 24) | (16 << 16) | (0 << 8) | 255  # 1.16.0, FIRMWARE_VERSION_TYPE_OFFICIAL
-_LOITER_SUB = next(k for k, v in AUTO_SUB_MODES.items() if v == "LOITER")
-_LAND_SUB = next(k for k, v in AUTO_SUB_MODES.items() if v == "LAND")
-_TAKEOFF_SUB = next(k for k, v in AUTO_SUB_MODES.items() if v == "TAKEOFF")
+# HEARTBEAT base_mode of an AUTO mode, disarmed (PX4 SIH: 0x1d)
+AUTO_BASE_MODE = (ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | ML.MAV_MODE_FLAG_STABILIZE_ENABLED | ML.MAV_MODE_FLAG_GUIDED_ENABLED
+                  | ML.MAV_MODE_FLAG_AUTO_ENABLED)
 
 
 def ned_to_global(home: tuple[float, float, float], x: float, y: float, z: float) -> tuple[float, float, float]:
@@ -85,12 +83,9 @@ def ned_to_global(home: tuple[float, float, float], x: float, y: float, z: float
     return lat, lon, alt0 - z
 
 
-def _quat_to_euler(q) -> tuple[float, float, float]:
-    w, x, y, z = q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
+def _result_acks(outcome) -> list[int]:
+    """The acks of a model's CommandOutcome: its own, else the MAV_RESULT of its result (failed if unknown)."""
+    return list(getattr(outcome, "acks", None) or [MAV_RESULT_CODES.get(outcome.result, ML.MAV_RESULT_FAILED)])
 
 
 class MavlinkVehicleEmulator:
@@ -152,7 +147,7 @@ class MavlinkVehicleEmulator:
         ss = getattr(self.vehicle, "system_status", None)
         if ss is not None:
             return int(ss)
-        return 4 if self.vehicle.armed else 3
+        return ML.MAV_STATE_ACTIVE if self.vehicle.armed else ML.MAV_STATE_STANDBY
 
     def _mode_name(self) -> str:
         return str(getattr(self.vehicle, "mode", ""))
@@ -209,7 +204,7 @@ class MavlinkVehicleEmulator:
         elif kind == "PARAM_REQUEST_READ":
             if msg.target_system in (0, self.system_id):
                 names = sorted(self._params())
-                name = param_id_str(msg.param_id)
+                name = W.param_name(msg.param_id)
                 if msg.param_index >= 0 and msg.param_index < len(names) and not name:
                     name = names[msg.param_index]
                 if name in self._params():
@@ -223,10 +218,10 @@ class MavlinkVehicleEmulator:
 
     def on_setpoint(self, msg, t: float) -> None:
         self.setpoint_log.append((t, msg.type_mask, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.yaw, msg.yaw_rate))
-        if msg.coordinate_frame != MAV_FRAME_LOCAL_NED:
+        if msg.coordinate_frame != ML.MAV_FRAME_LOCAL_NED:
             self.bad_setpoints += 1
             return
-        sp = setpoint_from_mask(msg.type_mask, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.yaw, msg.yaw_rate, stamp=t, source="mavlink")
+        sp = W.setpoint_from_target(msg.type_mask, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.yaw, msg.yaw_rate, stamp=t)
         if sp is None:
             self.bad_setpoints += 1  # PX4 rejects it: not a proof of life either
             return
@@ -236,12 +231,12 @@ class MavlinkVehicleEmulator:
         self.vehicle.apply_setpoint(t, sp)
 
     def on_param_set(self, msg) -> None:
-        name = param_id_str(msg.param_id)
+        name = W.param_name(msg.param_id)
         params = self._store_for(name)
         if params is None:
             return  # PX4 answers nothing for an unknown parameter
-        if msg.param_type in INT_TYPES:
-            params[name] = unpack_int(msg.param_value)
+        if msg.param_type in W.INT_PARAM_TYPES:
+            params[name] = W.int_from_wire(msg.param_value)
         elif isinstance(params[name], int) and not isinstance(params[name], bool):
             params[name] = int(round(msg.param_value))
         else:
@@ -250,7 +245,7 @@ class MavlinkVehicleEmulator:
 
     def send_param(self, name: str, index: int) -> None:
         params = self._params()
-        value, ptype = encode_param_value(params[name])
+        value, ptype = W.param_to_wire(params[name])
         self.mav.param_value_send(name.encode()[:16], value, ptype, len(params), index)
 
     def ack(self, msg, result: int) -> None:
@@ -273,21 +268,14 @@ class MavlinkVehicleEmulator:
         elif cmd == ML.MAV_CMD_REQUEST_MESSAGE:
             mid = int(msg.param1)
             if mid in STREAMABLE:
-                acks = [0]
-                self.ack(msg, 0)
-                self._send_message(mid, t)
-                self.commands.append((t, cmd, acks))
+                self._ack_and_send(msg, t, mid)
                 return
-            acks = [3]
+            acks = [ML.MAV_RESULT_UNSUPPORTED]
         elif cmd == ML.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self.ack(msg, 0)
-            self._send_message(ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, t)
-            self.commands.append((t, cmd, [0]))
+            self._ack_and_send(msg, t, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
             return
         elif cmd == ML.MAV_CMD_GET_HOME_POSITION:
-            self.ack(msg, 0)
-            self._send_message(ML.MAVLINK_MSG_ID_HOME_POSITION, t)
-            self.commands.append((t, cmd, [0]))
+            self._ack_and_send(msg, t, ML.MAVLINK_MSG_ID_HOME_POSITION)
             return
         else:
             acks = [ML.MAV_RESULT_UNSUPPORTED]
@@ -295,29 +283,35 @@ class MavlinkVehicleEmulator:
             self.ack(msg, a)
         self.commands.append((t, cmd, list(acks)))
 
+    def _ack_and_send(self, msg, t: float, mid: int) -> None:
+        """Accepts a request for one message, then sends it."""
+        self.ack(msg, ML.MAV_RESULT_ACCEPTED)
+        self._send_message(mid, t)
+        self.commands.append((t, msg.command, [ML.MAV_RESULT_ACCEPTED]))
+
     def _model_command(self, t: float, action: str) -> list[int]:
         """Runs a command on the model; its STATUSTEXTs come from the model's status_text events."""
-        outcome = self.vehicle.command(t, action)
-        return list(getattr(outcome, "acks", None) or [RESULT_CODES.get(outcome.result, 4)])
+        return _result_acks(self.vehicle.command(t, action))
 
     def _set_mode(self, t: float, msg) -> list[int]:
         main, sub = int(msg.param2), int(msg.param3)
-        if not int(msg.param1) & 1:
+        if not int(msg.param1) & ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return [ML.MAV_RESULT_UNSUPPORTED]
-        if main == 6:
+        if main == W.MAIN_OFFBOARD:
             return self._model_command(t, "offboard")
-        if main == MAIN_AUTO and sub == _LOITER_SUB:
+        if main == W.MAIN_AUTO and sub == W.SUB_LOITER:
             self._takeoff = None
             return self._model_command(t, "hold")
-        if main == MAIN_AUTO and sub == _LAND_SUB:
+        if main == W.MAIN_AUTO and sub == W.SUB_LAND:
             self._takeoff = None
             return self._model_command(t, "land")
-        if main == MAIN_AUTO and sub == _TAKEOFF_SUB:
+        if main == W.MAIN_AUTO and sub == W.SUB_TAKEOFF:
             return self._start_takeoff(t, math.nan)
-        if decode_mode(main, sub).startswith("UNKNOWN"):
+        name = W.mode_name(main, sub)
+        if name is None:
             return [ML.MAV_RESULT_DENIED]
         try:
-            return self._model_command(t, decode_mode(main, sub).lower())
+            return self._model_command(t, name.lower())
         except Exception:
             return [ML.MAV_RESULT_UNSUPPORTED]
 
@@ -337,7 +331,7 @@ class MavlinkVehicleEmulator:
             reason = getattr(outcome, "reason", "") or ""
             if reason:
                 self._pending_reasons.append((t, reason, outcome.result))
-            return list(getattr(outcome, "acks", None) or [RESULT_CODES.get(outcome.result, 4)])
+            return _result_acks(outcome)
         if not veh.armed:
             self._pending_reasons.append((t, "Takeoff denied: vehicle not armed", "temporarily_rejected"))
             return [ML.MAV_RESULT_TEMPORARILY_REJECTED]
@@ -349,7 +343,7 @@ class MavlinkVehicleEmulator:
         veh.apply_setpoint(t, sp)
         outcome = veh.command(t, "offboard")
         if outcome.result != "accepted":
-            return list(outcome.acks or [RESULT_CODES.get(outcome.result, 4)])
+            return _result_acks(outcome)
         self._takeoff = {"sp": sp, "z": ground - rel, "last": t}
         return [ML.MAV_RESULT_ACCEPTED]
 
@@ -372,7 +366,7 @@ class MavlinkVehicleEmulator:
     def _custom_and_base_mode(self) -> tuple[int, int]:
         veh = self.vehicle
         if self._takeoff is not None:
-            return make_custom_mode(MAIN_AUTO, _TAKEOFF_SUB), 0x1D | (128 if veh.armed else 0)
+            return W.custom_mode(W.MAIN_AUTO, W.SUB_TAKEOFF), AUTO_BASE_MODE | (ML.MAV_MODE_FLAG_SAFETY_ARMED if veh.armed else 0)
         return int(veh.custom_mode), int(veh.base_mode)
 
     def _set_interval(self, mid: int, interval_us: float, t: float) -> int:
@@ -469,7 +463,7 @@ class MavlinkVehicleEmulator:
         elif mid == ML.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             mav.local_position_ned_send(ms, state.x_m, state.y_m, state.z_m, state.vx_m_s, state.vy_m_s, state.vz_m_s)
         elif mid == ML.MAVLINK_MSG_ID_ATTITUDE:
-            roll, pitch, yaw = _quat_to_euler(state.q)
+            roll, pitch, yaw = euler_from_quat(state.q)
             mav.attitude_send(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)
         elif mid == ML.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             w, x, y, z = state.q
@@ -494,7 +488,8 @@ class MavlinkVehicleEmulator:
             mav.home_position_send(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), home[0], home[1], home[2],
                                    [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(max(0.0, t - (self._t_boot or 0.0)) * 1e6))
         elif mid == ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            mav.extended_sys_state_send(ML.MAV_VTOL_STATE_UNDEFINED, LANDED_CODES.get(str(veh.landed_state), 0))
+            landed = getattr(ML, "MAV_LANDED_STATE_" + str(veh.landed_state).upper(), ML.MAV_LANDED_STATE_UNDEFINED)
+            mav.extended_sys_state_send(ML.MAV_VTOL_STATE_UNDEFINED, landed)
         elif mid == ML.MAVLINK_MSG_ID_SYS_STATUS:
             sensors = 0x0020FC2F  # gyro, accel, mag, baro, GPS, AHRS, motors, ... (PX4-like)
             frac = state.battery_remaining_frac

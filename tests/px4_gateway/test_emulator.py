@@ -10,7 +10,7 @@ import pytest
 
 from services.px4_gateway.modes import decode_custom_mode
 from services.px4_gateway.params import pack_int
-from sim.devices.mavlink_vehicle import DEFAULT_HOME, run_emulator_thread
+from sim.devices.mavlink_vehicle import run_emulator_thread
 from tests.px4_gateway.mavpeer import Peer, SetpointStream, make_vehicle
 
 ML = __import__("pymavlink.mavutil", fromlist=["mavlink"]).mavlink
@@ -30,7 +30,7 @@ def rig():
 # The emulator runs on its own thread at 1x of the wall clock, and a loaded machine slows that thread down (it
 # re-anchors rather than catching up in a burst). Windows and waits are therefore measured on the emulator's
 # own clock (th.t), and waits on conditions get generous wall-clock timeouts: under load a fixed wall-time
-# window held fewer messages than PX4 sends in that time (issue 13.5: a 1 Hz HEARTBEAT missing from 1.2 s).
+# window held fewer messages than PX4 sends in that time (a 1 Hz HEARTBEAT was seen missing from 1.2 s).
 def vehicle_time(th) -> float:
     with th.lock:
         return th.t
@@ -234,7 +234,7 @@ def test_standalone_runner_process(procs):
         peer.close()
 
 
-# ---------------------------------------------------------------- issue 12: the estimate at device level
+# ---------------------------------------------------------------- the estimate at device level
 def _device_level_errors(scenario: str, seconds: float = 30.0):
     """The world of a scenario feeding the emulator as `uwbf sim-world --devices` does (the emulator on the world's
     vehicle model), stepped unpaced; returns per LOCAL_POSITION_NED received: (t, reported - truth) and the

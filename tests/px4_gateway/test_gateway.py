@@ -15,108 +15,9 @@ from schemas.vehicle import VehicleCommand, VehicleSetpoint, VehicleVision
 from sim.devices.mavlink_vehicle import run_emulator_thread
 from tests.conftest import wait_for
 from tests.px4_gateway.mavpeer import Peer, free_udp_port, make_vehicle
+from tests.px4_gateway.rig import SetpointPublisher, health, result_of
 
 ML = __import__("pymavlink.mavutil", fromlist=["mavlink"]).mavlink
-
-
-class Rig:
-    """Gateway process + emulator thread + the test's bus (states and events collected)."""
-
-    def __init__(self, procs, router, bus, tmp_path, *gw_args, vehicle=None, emulator=True):
-        self.procs, self.router, self.bus, self.tmp = procs, router, bus, tmp_path
-        self.port = free_udp_port()
-        self.states = bus.queue("vehicle/state", maxlen=100_000)
-        self.events_q = bus.queue("vehicle/event")
-        self.events: list = []
-        self.state_log: list = []
-        self.log_path = tmp_path / "gateway.log"
-        self.gw = procs.uwbf("px4-gateway", "--connect", router, "--mavlink", f"udpin:127.0.0.1:{self.port}",
-                             "--link-timeout-s", "1.0", *gw_args, stdout=open(os.devnull, "w"), stderr=open(self.log_path, "w"))
-        self.emu = None
-        if emulator:
-            self.start_emulator(vehicle or make_vehicle())
-
-    def start_emulator(self, vehicle):
-        self.vehicle = vehicle
-        self.emu = run_emulator_thread(vehicle, f"udpout:127.0.0.1:{self.port}")
-        return self.emu
-
-    def stop_emulator(self):
-        self.emu.stop()
-
-    def pump(self):
-        self.events.extend(r.msg for r in self.events_q.drain())
-        self.state_log.extend(r.msg for r in self.states.drain())
-
-    def state(self):
-        self.pump()
-        return self.state_log[-1] if self.state_log else None
-
-    def wait_state(self, pred, timeout_s=10.0, what="state"):
-        def check():
-            self.pump()
-            return next((s for s in reversed(self.state_log[-50:]) if pred(s)), None)
-        return wait_for(check, timeout_s, what=what)
-
-    def wait_event(self, pred, timeout_s=10.0, what="event", since=0):
-        def check():
-            self.pump()
-            return next((e for e in self.events[since:] if pred(e)), None)
-        return wait_for(check, timeout_s, what=what)
-
-    def gateway_log(self) -> str:
-        return self.log_path.read_text()
-
-
-@pytest.fixture
-def rig_factory(procs, router, bus, tmp_path):
-    made = []
-
-    def make(*args, **kw):
-        r = Rig(procs, router, bus, tmp_path, *args, **kw)
-        made.append(r)
-        return r
-
-    yield make
-    for r in made:
-        if r.emu is not None:
-            r.emu.stop()
-    for r in made:  # a handler that failed would be logged with its traceback
-        assert "Traceback" not in r.gateway_log(), r.gateway_log()[-3000:]
-
-
-class SetpointPublisher:
-    """The follower's 10 Hz setpoint stream (vx, vy, z, yaw) on Zenoh; ``stop()`` is the follower dying."""
-
-    def __init__(self, bus, z_m=-2.0):
-        self.pub = bus.publisher("vehicle/setpoint")
-        self.z_m = z_m
-        self._stop = threading.Event()
-        self.last = 0.0
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
-
-    def _run(self):
-        while not self._stop.is_set():
-            self.pub.put(VehicleSetpoint(stamp=time.time(), vx_m_s=0.0, vy_m_s=0.0, z_m=self.z_m, yaw_rad=0.0))
-            self.last = time.monotonic()
-            self._stop.wait(0.1)
-
-    def stop(self):
-        self._stop.set()
-        self._t.join(1.0)
-        return self.last
-
-
-def result_of(rig, cid, timeout_s=6.0):
-    return rig.wait_event(lambda e: e.kind == "command_result" and e.command_id == cid, timeout_s, what=f"result of command {cid}")
-
-
-def _health(zsession):
-    import json
-
-    replies = list(zsession.get("uwbf/uav1/health/px4-gateway", timeout=2.0))
-    return json.loads(replies[0].ok.payload.to_bytes()) if replies and replies[0].ok is not None else None
 
 
 def test_session_commands_setpoints_failsafe(rig_factory, bus, zsession):
@@ -182,14 +83,14 @@ def test_session_commands_setpoints_failsafe(rig_factory, bus, zsession):
         t_now = rig.emu.t
     assert t_now - log[-1][0] >= delay - 0.3
     def health_ok():
-        h = _health(zsession)
+        h = health(zsession)
         ok = h is not None and h["link_ok"] and h["mode"] == "POSCTL" and h["setpoints_refused"] >= 1 and h["setpoints_forwarded"] >= 10
         return h if ok and h["params"]["COM_OBL_RC_ACT"] == 0 and h["vision_forwarded"] == 1 and h["command_results"]["accepted"] >= 2 else None
 
     try:
         wait_for(health_ok, 5, what="gateway health")
     except AssertionError as exc:  # say what it was
-        raise AssertionError(f"{exc}: {_health(zsession)}") from None
+        raise AssertionError(f"{exc}: {health(zsession)}") from None
 
 
 def test_link_loss_and_reconnect_with_parameter_recheck(rig_factory):

@@ -13,8 +13,8 @@ from services.px4_gateway.modes import (
     AUTO_SUB_MODES, MAIN_MODES, custom_mode_of, decode_custom_mode, decode_mode, make_custom_mode, split_custom_mode,
 )
 from services.px4_gateway.params import check_params, decode_param_value, encode_param_value, pack_int, unpack_int
-from services.px4_gateway.setpoints import SetpointLimits, check_setpoint, position_target_args, setpoint_from_mask, type_mask
-from services.px4_gateway.telemetry import StatusTextAssembler, euler_to_quaternion, quaternion_to_euler, wrap_pi
+from services.px4_gateway.setpoints import SetpointLimits, check_setpoint, position_target_args, type_mask
+from services.px4_gateway.telemetry import LANDED_STATES, StatusTextAssembler
 
 # ---------------------------------------------------------------- modes (px4_custom_mode.h)
 EXPECTED_MAIN = {1: "MANUAL", 2: "ALTCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE", 9: "SIMPLE", 10: "TERMINATION"}
@@ -86,21 +86,10 @@ def test_type_mask_each_shape(fields, mask):
     assert type_mask(sp) == mask
     args = position_target_args(sp)
     assert args[0] == 1 and args[1] == mask  # MAV_FRAME_LOCAL_NED
-    # round trip through the emulator's inverse
-    back = setpoint_from_mask(mask, *args[2:8], args[11], args[12], stamp=1.0)
-    assert back is not None
-    for k in ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "yaw_rad", "yaw_rate_rad_s"):
-        assert getattr(back, k) == pytest.approx(getattr(sp, k)) if getattr(sp, k) is not None else getattr(back, k) is None
 
 
 def test_paper_mask_is_0x9e3():
     assert type_mask(VehicleSetpoint(stamp=0.0, vx_m_s=0.0, vy_m_s=0.0, z_m=-2.0, yaw_rad=0.0)) == 0x9E3
-
-
-def test_inverse_rejects_what_px4_rejects():
-    assert setpoint_from_mask(0xFFF, 0, 0, 0, 0, 0, 0, 0, 0, stamp=0.0) is None  # nothing controlled
-    assert setpoint_from_mask(0xFFF & ~1, 1, 0, 0, 0, 0, 0, 0, 0, stamp=0.0) is None  # x without y
-    assert setpoint_from_mask(2531, 0, 0, math.nan, 1, 0, 0, 0, 0, stamp=0.0) is None  # NaN in a used field
 
 
 # ---------------------------------------------------------------- limits
@@ -255,6 +244,12 @@ def test_supersede_and_unrelated_ack():
     assert C.result_name(99) == "failed"
 
 
+def test_mav_result_names_are_the_spec_s_codes():
+    assert C.MAV_RESULT_NAMES == {0: "accepted", 1: "temporarily_rejected", 2: "denied", 3: "unsupported", 4: "failed",
+                                  5: "in_progress", 6: "cancelled"}
+    assert [C.result_name(code) for code in (7, 8)] == ["failed", "failed"]  # COMMAND_LONG_ONLY / _INT_ONLY: not ours
+
+
 # ---------------------------------------------------------------- parameters
 def test_byte_packed_ints():
     assert pack_int(4) == struct.unpack("<f", struct.pack("<i", 4))[0]
@@ -299,39 +294,5 @@ def test_status_text_chunks():
     assert st.flush(0.1) == [] and st.flush(1.0) == [(4, "x" * 50)]
 
 
-@pytest.mark.parametrize("rpy", [(0.0, 0.0, 0.0), (0.1, -0.2, 1.5), (0.0, 0.0, -3.0), (-0.3, 0.2, 3.1)])
-def test_quaternion_round_trip(rpy):
-    back = quaternion_to_euler(euler_to_quaternion(*rpy))
-    assert back == pytest.approx(rpy, abs=1e-9)
-
-
-def test_wrap_pi():
-    assert wrap_pi(math.pi) == pytest.approx(math.pi)
-    assert wrap_pi(-math.pi) == pytest.approx(math.pi)
-    assert wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
-
-
-# ---------------------------------------------------------------- property: mask <-> fields round trip
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
-_val = st.one_of(st.none(), st.floats(-20, 20, allow_nan=False))
-
-
-@settings(max_examples=200, deadline=None)
-@given(xy=_val, z=_val, vxy=_val, vz=_val, yaw=_val, yaw_rate=_val)
-def test_mask_round_trip_any_shape(xy, z, vxy, vz, yaw, yaw_rate):
-    fields = dict(x_m=xy, y_m=None if xy is None else -xy, z_m=z, vx_m_s=vxy, vy_m_s=None if vxy is None else vxy / 2,
-                  vz_m_s=vz, yaw_rad=yaw, yaw_rate_rad_s=yaw_rate)
-    if all(v is None for v in fields.values()):
-        return
-    sp = VehicleSetpoint(stamp=0.0, **fields)
-    mask = type_mask(sp)
-    assert mask & 448 == 448  # accelerations always ignored
-    for name, bit in (("x_m", 1), ("z_m", 4), ("vx_m_s", 8), ("vz_m_s", 32), ("yaw_rad", 1024), ("yaw_rate_rad_s", 2048)):
-        assert bool(mask & bit) == (fields[name] is None)
-    args = position_target_args(sp)
-    back = setpoint_from_mask(mask, *args[2:8], args[11], args[12], stamp=0.0)
-    assert back is not None
-    for k, v in fields.items():
-        assert getattr(back, k) == v
+def test_landed_states_are_pymavlink_s_names():
+    assert LANDED_STATES == {0: "undefined", 1: "on_ground", 2: "in_air", 3: "takeoff", 4: "landing"}

@@ -1,4 +1,4 @@
-"""Flight-safety rules of the gateway (issue 12): limits that agree with the follower's clamp, refusals that are
+"""Flight-safety rules of the gateway: limits that agree with the follower's clamp, refusals that are
 all accounted for, command results with their own reasons only, and the home position. The gateway runs as a
 process over real UDP against the MAVLink vehicle emulator (the real VehicleModel), with real Zenoh."""
 
@@ -18,13 +18,13 @@ from services.px4_gateway.refusals import RefusalReporter
 from services.px4_gateway.setpoints import SetpointLimits, check_setpoint
 from tests.conftest import wait_for
 from tests.px4_gateway.mavpeer import make_vehicle
-from tests.px4_gateway.test_gateway import SetpointPublisher, _health, result_of, rig_factory  # noqa: F401
+from tests.px4_gateway.rig import SetpointPublisher, health, result_of
 
 MAX_SPEED_M_S = 3.0  # the follower's max_speed_m_s and the gateway's max_horizontal_speed_m_s (both defaults)
 
 
 def scale_to(vx: float, vy: float, limit: float) -> tuple[float, float]:
-    """The plain clamp any client may do (the follower's before issue 12): scale by limit / speed, which lands
+    """The plain clamp any client may do (the follower's before it clamped into the limit): scale by limit / speed, which lands
     1 ulp above the limit in ~5 % of directions (3.0000000000000004 for 3.0)."""
     speed = math.hypot(vx, vy)
     if speed <= limit:
@@ -111,7 +111,7 @@ def test_setpoints_at_the_clamp_in_360_directions_are_all_forwarded(rig_factory,
     got = list(rig.emu.emu.setpoint_log)[-360:]
     for (vx, vy), entry in zip(sent, got):
         assert (entry[5], entry[6]) == pytest.approx((vx, vy), abs=1e-6)
-    h = wait_for(lambda: (lambda h: h if h and h.get("setpoints_forwarded", 0) >= 360 else None)(_health(zsession)), 10,
+    h = wait_for(lambda: (lambda h: h if h and h.get("setpoints_forwarded", 0) >= 360 else None)(health(zsession)), 10,
                  what="gateway health")
     assert h["setpoints_refused"] == 0
     rig.pump()
@@ -138,7 +138,7 @@ def test_a_burst_of_refusals_is_reported_whole(rig_factory, bus, zsession):
     assert "horizontal speed 4.50 m/s" in evs[-1].text  # the last refusal's own reason
     stamps = [e.stamp for e in evs]
     assert all(b - a >= 0.9 for a, b in zip(stamps, stamps[1:]))
-    assert _health(zsession)["setpoints_refused"] == 11
+    assert health(zsession)["setpoints_refused"] == 11
 
 
 def test_command_result_carries_only_its_own_status_text(rig_factory, bus):
@@ -170,7 +170,7 @@ def test_home_position_from_px4(rig_factory, zsession):
     rig = rig_factory("--environment", "indoor", vehicle=make_vehicle(initial_position_ned_m=(3.0, -2.0, 0.0)))
     st = rig.wait_state(lambda s: s.link_ok and s.home_x_m is not None, 15, "state with a home")
     assert (st.home_x_m, st.home_y_m, st.home_z_m) == pytest.approx((3.0, -2.0, 0.0), abs=1e-6)
-    assert _health(zsession)["home_source"] == "home_position"
+    assert health(zsession)["home_source"] == "home_position"
     assert rig.emu.emu.received.get("COMMAND_LONG", 0) >= 1
 
 
@@ -182,7 +182,7 @@ def test_home_position_without_a_global_position_is_the_arming_point(rig_factory
     st = rig.wait_state(lambda s: s.link_ok, 15, "link up")
     time.sleep(1.5)  # HOME_POSITION would have come by now (requested at connect, 1 Hz stream); a check of absence
     rig.pump()
-    assert all(s.home_x_m is None for s in rig.state_log) and "HOME_POSITION" not in _health(zsession)["mavlink_received"]
+    assert all(s.home_x_m is None for s in rig.state_log) and "HOME_POSITION" not in health(zsession)["mavlink_received"]
     sp = SetpointPublisher(bus)
     try:
         cmd = bus.publisher("vehicle/command")
@@ -193,6 +193,6 @@ def test_home_position_without_a_global_position_is_the_arming_point(rig_factory
         assert result_of(rig, 22).result == "accepted"
         st = rig.wait_state(lambda s: s.armed and s.home_x_m is not None, 5, "armed state with a home")
         assert (st.home_x_m, st.home_y_m, st.home_z_m) == pytest.approx((1.5, 0.5, 0.0), abs=0.02)
-        assert _health(zsession)["home_source"] == "armed"
+        assert health(zsession)["home_source"] == "armed"
     finally:
         sp.stop()
