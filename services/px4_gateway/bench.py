@@ -123,15 +123,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     a = ap.parse_args(argv)
     if not 0 < a.count <= 9999 or a.rate_hz <= 0:
-        print("uwbf bench gateway: --count must be 1..9999 and --rate-hz positive", file=sys.stderr)
-        return 2
+        ap.error("--count must be 1..9999 and --rate-hz positive")  # exits with status 2
     res = run(a.count, a.rate_hz)
-    if a.json:
-        print(json.dumps(res))
-    else:
-        print(f"setpoint on Zenoh -> SET_POSITION_TARGET_LOCAL_NED at a UDP peer: {res['received']}/{res['samples']} received, "
-              f"p50 {res['latency_ms_p50']:.2f} ms, p90 {res['latency_ms_p90']:.2f} ms, p99 {res['latency_ms_p99']:.2f} ms, "
-              f"max {res['latency_ms_max']:.2f} ms")
+    print(json.dumps(res) if a.json else
+          f"setpoint on Zenoh -> SET_POSITION_TARGET_LOCAL_NED at a UDP peer: {res['received']}/{res['samples']} received, "
+          f"p50 {res['latency_ms_p50']:.2f} ms, p90 {res['latency_ms_p90']:.2f} ms, p99 {res['latency_ms_p99']:.2f} ms, "
+          f"max {res['latency_ms_max']:.2f} ms")
     return 0
 
 

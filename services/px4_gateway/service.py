@@ -491,13 +491,9 @@ class Gateway:
         })
 
 
-def body(ctx: ServiceContext) -> None:
-    Gateway(ctx).run()
-
-
 def main(argv: list[str] | None = None) -> int:
     settings, _ = load_settings(Settings, NAME, argv)
-    return run_service(NAME, settings, body)
+    return run_service(NAME, settings, lambda ctx: Gateway(ctx).run())
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ Modules (pure unless noted):
 - ``calibration``: Calibration (range bias, AoA correction), used by the follower and the tracker
 - ``dataset`` / ``characterize``: characterization recordings, leave-one-range-out validation, figures
 - ``tools`` (I/O): ``uwbf uwb calibrate-offset | characterize``
-- ``bench`` (I/O): ``uwbf bench parser``
 
-The device-level twin is ``sim.devices.qorvo.QorvoEmulator``.
+The device-level twin is ``sim.devices.qorvo.QorvoEmulator``; ``uwbf bench parser`` is ``sim.devices.bench_uwb``.
 """

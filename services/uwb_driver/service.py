@@ -230,13 +230,9 @@ class Driver:
                 last_health = mono
 
 
-def body(ctx: ServiceContext) -> None:
-    Driver(ctx).run()
-
-
 def main(argv: list[str] | None = None) -> int:
     settings, _ = load_settings(Settings, NAME, argv)
-    return run_service(NAME, settings, body)
+    return run_service(NAME, settings, lambda ctx: Driver(ctx).run())
 
 
 if __name__ == "__main__":

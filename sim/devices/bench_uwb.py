@@ -1,5 +1,5 @@
-"""`uwbf bench parser`: how many lines per second the parser sustains, and the latency from a line's end
-(written to the emulator's pty) to the sample arriving on Zenoh, through a real router and driver process.
+"""`uwbf bench parser`: how many lines per second the UWB parser sustains, and the latency from a line's end
+(written to the Qorvo emulator's pty) to the sample arriving on Zenoh, through a real router and driver process.
 
 ``uwbf bench parser [--lines 50000] [--samples 300] [--rate-hz 50] [--json]``
 """
@@ -22,11 +22,10 @@ from schemas.uwb import UwbMeasurement
 from services.runtime.ports import free_port, wait_port
 from services.runtime.procs import stop_process_groups
 from services.uwb_driver.parser import ReportParser
+from sim.devices.qorvo import QorvoEmulator
 
 
 def _lines(generation: str, n: int) -> bytes:
-    from sim.devices.qorvo import QorvoEmulator
-
     emu = QorvoEmulator("/nonexistent/unused", generation)  # formatting only, never started
     rng = np.random.default_rng(1)
     parts = []
@@ -57,7 +56,6 @@ def latency(samples: int, rate_hz: float, generation: str = "1.0") -> dict:
     from services.runtime.bus import Bus
     from services.runtime.config import CommonSettings
     from services.runtime.session import open_session
-    from sim.devices.qorvo import QorvoEmulator
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
