@@ -63,6 +63,7 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     max_speed_m_s: Annotated[float, _m("maximum commanded horizontal speed, m/s (direction kept)", gt=0.0, le=20.0)] = 3.0
     max_yaw_rate_rad_s: Annotated[float, _m("maximum rate of change of the yaw setpoint, rad/s (below PX4 MC_YAWRATE_MAX 200 deg/s)", gt=0.0, le=20.0)] = 3.0
     min_distance_m: Annotated[float, _m("inside this planar range no velocity component toward the target is commanded, m", ge=0.0, le=50.0)] = 0.5
+    peer_min_distance_m: Annotated[float, _m("horizontal separation kept to every other vehicle (drone-to-drone guard, follower setting `peers`), m", ge=0.0, le=50.0)] = 1.5
     geofence_radius_m: Annotated[float, _m("horizontal geofence radius around the take-off point, m", gt=0.0, le=10000.0)] = 30.0
     geofence_floor_m: Annotated[float, _m("minimum height once the take-off is done, m", ge=-10.0, le=1000.0)] = 0.1
     geofence_ceiling_m: Annotated[float, _m("maximum height, m", gt=0.0, le=1000.0)] = 10.0

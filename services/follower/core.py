@@ -48,6 +48,7 @@ from services.follower.controllers import ControlCommand, make_controller
 from services.follower.controllers.base import NO_DIAGNOSTICS, ControllerDiagnostics
 from services.follower.guard import GuardInput, SeparationGuard
 from services.follower.inputs import StampSync, mounted, uwb_problem, vehicle_problem
+from services.follower.peers import PeerParams, guard_peers, nearest_peer
 from services.follower.safety import (
     clamp_speed,
     clamp_to_circle,
@@ -73,6 +74,7 @@ _GUARD_RESTART_S = 0.5  # a gap this long between law commands: following (re)st
 _GUARD_RESET_AFTER = 3  # the guard changed this many law commands in a row: the law is reset (anti-windup); 1 reset
 # the paper law at paper-sim's turn (range RMS 0.25 -> 0.31 m), 5 let its integral push back in (seeds 1-5)
 _GUARD_TRACKER_MIN_DT_S = 0.04  # the core's own tracker takes samples at most 25 Hz (UWB runs at 10 Hz)
+_MAX_PEERS = 64  # other vehicles' states kept for the drone-to-drone guard (the stalest goes beyond this)
 
 
 @dataclass
@@ -183,6 +185,11 @@ class FollowerCore:
         self._tracker_fed: float | None = None  # stamp of the last sample the core fed its tracker
         self._guard_acting = 0  # consecutive law commands the guard changed (brake, retreat, outrun)
         self._out = FollowerOutput()
+        # the drone-to-drone guard (services/follower/peers.py): the other vehicles' latest states by name
+        self._peers: dict[str, VehicleState] = {}
+        self._peer_params = PeerParams(min_distance_m=config.peer_min_distance_m)
+        self._peer_reason: tuple[float, str] | None = None  # (now, reason) of its latest step
+        self.rejected_peer_states = 0
         # restarts, gaps, acknowledgements
         self._start_auto = auto_start  # the pending start is the auto-start (never takes over a flying vehicle)
         self._auto_refusal = ""  # why the auto-start did not take the vehicle (kept in the idle reason)
@@ -314,6 +321,23 @@ class FollowerCore:
                     return self._out
         self._check_resume(now)
         self._maybe_start(now)
+        return self._out
+
+    def on_peer_state(self, vehicle: str, msg: VehicleState, now: float) -> FollowerOutput:
+        """Another vehicle's state (same local NED frame): kept for the drone-to-drone guard, which acts on the
+        law's velocity commands while following. Never this vehicle's own state."""
+        self._out = FollowerOutput()
+        problem = vehicle_problem(msg, now, self.config.max_future_s)
+        if problem is not None:
+            self.rejected_peer_states += 1
+            self._out.notes.append(("rejected", f"rejected peer state of {vehicle}: {problem}"))
+            return self._out
+        prev = self._peers.get(vehicle)
+        if prev is not None and msg.stamp <= prev.stamp:
+            return self._out  # out of order or repeated
+        if prev is None and len(self._peers) >= _MAX_PEERS:
+            del self._peers[min(self._peers, key=lambda k: self._peers[k].stamp)]
+        self._peers[vehicle] = msg
         return self._out
 
     def on_vehicle_event(self, msg: VehicleEvent, now: float) -> FollowerOutput:
@@ -511,6 +535,15 @@ class FollowerCore:
                 "outrun": "target closing faster than the drone can retreat at max_speed_m_s: full-speed retreat",
             }.get(out.state, f"{out.state} again")
             self._out.notes.append(("guard", f"separation guard: {what} (range {inp.range_m:.2f} m, closing {out.closing_speed_m_s:.2f} m/s)"))
+        return out.vx_m_s, out.vy_m_s
+
+    def _peer_guarded(self, vx: float, vy: float, now: float) -> tuple[float, float]:
+        """A velocity command through the drone-to-drone guard (services/follower/peers.py)."""
+        out = guard_peers(self.vehicle, self._peers, vx, vy, now, self.config.max_speed_m_s, self._peer_params)
+        prev = self._peer_reason[1] if self._peer_reason is not None else "clear"
+        if (out.reason == "clear") != (prev == "clear") or out.reason.split(" ", 2)[:2] != prev.split(" ", 2)[:2]:
+            self._out.notes.append(("guard", f"drone-to-drone guard: {out.reason}"))
+        self._peer_reason = (now, out.reason)
         return out.vx_m_s, out.vy_m_s
 
     # --- queries --------------------------------------------------------------------------------------------
@@ -905,6 +938,8 @@ class FollowerCore:
             if bearing is not None and _float_ok(rho) and rho < c.min_distance_m:
                 vx, vy = remove_approach(vx, vy, bearing)
             vx, vy = self._guarded(vx, vy, bearing, now)  # whatever the law says: the separation guard
+            if self._peers:
+                vx, vy = self._peer_guarded(vx, vy, now)
             vx, vy = clamp_speed(vx, vy, c.max_speed_m_s)
         if x is not None:
             if _float_ok(tx) and _float_ok(ty):
@@ -976,6 +1011,7 @@ class FollowerCore:
             integral_speed_m_s=integral_speed if integral_speed is None or integral_speed >= 0.0 else None,
             integral_sum_m=_float_or_none(d.integral_sum_m),
             **self._guard_status(now),
+            **self._peer_status(now),
         )
 
     def _diagnostics_of_status(self, st: dict[str, Any]) -> ControllerDiagnostics:
@@ -990,6 +1026,19 @@ class FollowerCore:
             integral_sum_m=integral if self.controller_name == "paper" else None,
             integral_speed_m_s=None if self.controller_name == "paper" else integral,
         )
+
+    def _peer_status(self, now: float) -> dict[str, Any]:
+        """peer_distance_m (whenever peers are known) and peer_guard (its last step while following)."""
+        if not self._peers or self.vehicle is None:
+            return {}
+        out: dict[str, Any] = {}
+        near = nearest_peer(self.vehicle, self._peers, now, self._peer_params.stale_s)
+        if near is not None and _float_ok(near[1]):
+            out["peer_distance_m"] = float(near[1])
+        r = self._peer_reason
+        if r is not None and self.mode == "follow" and now - r[0] <= _GUARD_RESTART_S:
+            out["peer_guard"] = r[1][:128]
+        return out
 
     def _guard_status(self, now: float) -> dict[str, Any]:
         """The guard's FollowerStatus fields while following (its last step within _GUARD_RESTART_S)."""

@@ -8,7 +8,7 @@ from schemas.uwb import UwbMeasurement
 from schemas.vehicle import VehicleState
 from services.follower.config import FollowerConfig
 from services.follower.controllers.base import MountedMeasurement
-from services.follower.controllers.paper import wrap_pi
+from services.geometry import wrap_pi
 
 
 def _finite(*values: float | None) -> bool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from services.follower.controllers.paper import wrap_pi
+from services.geometry import wrap_pi
 
 
 def clamp_speed(vx_m_s: float, vy_m_s: float, max_speed_m_s: float) -> tuple[float, float]:

@@ -1,6 +1,7 @@
 """`uwbf follower`: the FollowerCore wired to Zenoh (thin shell; the logic is in core.py).
 
-Reads uwb/measurement, vehicle/state, vehicle/event, follower/control; writes vehicle/setpoint (every tick
+Reads uwb/measurement, vehicle/state, vehicle/event, follower/control (and, with the setting ``peers``, every
+other vehicle's vehicle/state for the drone-to-drone guard); writes vehicle/setpoint (every tick
 while streaming, and on each control step), vehicle/command (on transitions) and follower/status (on EVERY
 tick, stamped with the tick's time: the simulated world paces itself on these stamps). Callbacks only queue
 the samples in a bounded Inbox; one loop feeds the core in arrival order, with now = the service clock (wall or
@@ -25,6 +26,7 @@ from typing import Annotated, Any
 import msgspec
 
 from schemas.follower import FollowerControl
+from schemas.keys import ALL_VEHICLES, parse_key, vehicle_key
 from schemas.uwb import UwbMeasurement
 from schemas.vehicle import VehicleEvent, VehicleState
 from services.follower.config import FollowerConfig, load_preset
@@ -41,6 +43,7 @@ class FollowerSettings(CommonSettings, kw_only=True):
     config: Annotated[str, msgspec.Meta(description="follower configuration: preset name (paper-sim, paper-real) or a TOML path")] = "paper-sim"
     auto_start: Annotated[bool, msgspec.Meta(description="start (arm, take off, follow) without an operator's start: simulation only")] = False
     tick_hz: Annotated[float, msgspec.Meta(gt=0.0, le=100.0, description="setpoint stream and status rate, Hz")] = 10.0
+    peers: Annotated[bool, msgspec.Meta(description="drone-to-drone guard: read every other vehicle's vehicle/state (one shared NED frame) and keep peer_min_distance_m to each")] = False
     set: Annotated[list[str], msgspec.Meta(description="override of a FollowerConfig field, field=value")] = []
 
 
@@ -92,13 +95,14 @@ def main(argv: list[str] | None = None) -> int:
 class Inbox:
     """The follower's bounded inbox: the bus callbacks ``put``, the loop ``get``s in arrival order.
 
-    ``LATEST_ONLY`` kinds (UWB, tick) keep only their newest waiting item: a newer one replaces it in the order,
-    newer by ``stamp`` for UWB (so a flood of stale samples cannot push a fresh one out), by arrival for ticks;
-    the loser is counted in ``dropped`` (ticks in ``ticks_merged``). Every other kind keeps at most ``per_kind``
+    ``LATEST_ONLY`` kinds (UWB, tick, peers) keep only their newest waiting item: a newer one replaces it in the
+    order, newer by ``stamp`` for UWB (so a flood of stale samples cannot push a fresh one out), by arrival for
+    the others; the loser is counted in ``dropped`` (ticks in ``ticks_merged``, peers wake-ups not at all: the
+    PeerStates they announce are all kept). Every other kind keeps at most ``per_kind``
     waiting items, dropping (and counting) its oldest. Thread-safe.
     """
 
-    LATEST_ONLY = ("uwb", "tick")
+    LATEST_ONLY = ("uwb", "tick", "peers")
     STAMPED = ("uwb",)  # latest-only kinds compared by their ``stamp``
 
     def __init__(self, per_kind: int = 64) -> None:
@@ -123,7 +127,7 @@ class Inbox:
                 self._dead += 1
                 if kind == "tick":
                     self.ticks_merged += 1
-                else:
+                elif kind != "peers":
                     self.dropped[kind] += 1
             entry = [kind, value, True]
             self._q.append(entry)
@@ -160,6 +164,24 @@ class Inbox:
             return dict(self.dropped)
 
 
+class PeerStates:
+    """The other vehicles' latest VehicleState by name, written by the bus callback, taken by the loop (so a
+    fleet's 50 Hz states cost the loop one hand-over per wake-up, not one inbox entry each). Thread-safe."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._latest: dict[str, VehicleState] = {}
+
+    def put(self, vehicle: str, msg: VehicleState) -> None:
+        with self._lock:
+            self._latest[vehicle] = msg
+
+    def take(self) -> dict[str, VehicleState]:
+        with self._lock:
+            out, self._latest = self._latest, {}
+        return out
+
+
 CONTROLS_BEFORE_CLOCK = 8  # operator controls kept while a --clock sim follower has no clock yet (newest kept)
 
 
@@ -171,13 +193,27 @@ def run_loop(ctx: ServiceContext, core: FollowerCore) -> None:
     ctx.bus.subscribe("vehicle/state", lambda r: inbox.put("state", r.msg), VehicleState)
     ctx.bus.subscribe("vehicle/event", lambda r: inbox.put("event", r.msg), VehicleEvent)
     ctx.bus.subscribe("follower/control", lambda r: inbox.put("control", r.msg), FollowerControl)
+    peer_states = PeerStates()
+    if settings.peers:
+        own = settings.vehicle
+
+        def on_peer(r) -> None:
+            try:
+                name = parse_key(r.key).vehicle
+            except ValueError:  # a key outside the naming rules: not a vehicle of ours
+                return
+            if name is not None and name != own:
+                peer_states.put(name, r.msg)
+                inbox.put("peers", None)
+
+        ctx.bus.subscribe(vehicle_key(ALL_VEHICLES, "vehicle/state"), on_peer, VehicleState)
     pub_setpoint = ctx.bus.publisher("vehicle/setpoint")
     pub_command = ctx.bus.publisher("vehicle/command")
     pub_status = ctx.bus.publisher("follower/status")
     warn = RateLimitedLog(ctx.log)
     lock = threading.Lock()
     handlers = {"uwb": core.on_uwb, "state": core.on_vehicle_state, "event": core.on_vehicle_event, "control": core.on_control}
-    counters = {"inputs_processed": 0, "ticks": 0, "dropped_before_clock": 0, "controls_dropped_before_clock": 0}
+    counters = {"inputs_processed": 0, "ticks": 0, "dropped_before_clock": 0, "controls_dropped_before_clock": 0, "peer_states": 0}
     early_controls: deque = deque()  # FollowerControl received before the clock started
 
     def handle_early_controls() -> None:
@@ -195,7 +231,7 @@ def run_loop(ctx: ServiceContext, core: FollowerCore) -> None:
     ctx.health.update(mode=core.mode, reason=core.reason, controls_queued=0, **counters)
     thread = threading.Thread(target=ticker, name="follower-tick", daemon=True)
     thread.start()
-    ctx.log.info("controller %s, config %s, auto_start %s", core.controller_name, core.config.name, core.auto_start)
+    ctx.log.info("controller %s, config %s, auto_start %s, peers %s", core.controller_name, core.config.name, core.auto_start, settings.peers)
     try:
         while not ctx.stop.is_set():
             item = inbox.get(0.2)
@@ -220,6 +256,12 @@ def run_loop(ctx: ServiceContext, core: FollowerCore) -> None:
                 if kind == "tick":
                     out = core.tick(value)
                     counters["ticks"] += 1
+                elif kind == "peers":
+                    now = ctx.now()
+                    for name, msg in peer_states.take().items():
+                        _publish(ctx, core.on_peer_state(name, msg, now), pub_setpoint, pub_command, pub_status, warn)
+                    counters["peer_states"] += 1
+                    continue
                 else:
                     out = handlers[kind](value, ctx.now())
                     counters["inputs_processed"] += 1
@@ -239,6 +281,7 @@ def run_loop(ctx: ServiceContext, core: FollowerCore) -> None:
                     fence_centre_m=None if centre is None else [round(centre[0], 3), round(centre[1], 3)],
                     inbox_dropped=inbox.dropped_counts(),
                     ticks_merged=inbox.ticks_merged,
+                    rejected_peer_states=core.rejected_peer_states,
                     **counters,
                 )
     finally:
