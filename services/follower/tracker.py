@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, replace
 from typing import Any, Protocol, Sequence
 
 import numpy as np
@@ -105,6 +105,44 @@ class TrackerParams:
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f"tracker setting `{name}` out of range: {getattr(self, name)!r}")
+
+
+# The follower's set (the uwbf law's tracker and the core's guard tracker; FollowerConfig.tracker_* override it).
+# What the tracker must know about the sensor: how the angle is formed (array / planar) and the firmware's
+# moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default). Chosen on the paper-real
+# scenario (measured CH5 model), seeds 1-3: aoa sigma 2/6 deg x accel 0.1/0.3 (the device's angle error is
+# mostly slow bias, not the 1.5 deg of white-looking noise it shows at rest).
+FOLLOWER_PARAMS = TrackerParams(
+    accel_psd_m2_s3=0.1,
+    range_sigma_m=0.03,
+    aoa_sigma_rad=math.radians(6.0),
+    average_n=10,
+    aoa_cone_rad=math.radians(60.0),
+    aoa_geometry="array",
+    max_speed_m_s=3.0,  # a walking person or a ground robot: faster estimates are a diverging filter
+    # turn-aware two-mode IMM (CV + a manoeuvre mode with 30x the acceleration density) instead of the
+    # NIS-triggered widening (maneuver_nis): chosen on paper-sim seeds 1-10 (worst axis 0.164 -> 0.147 m),
+    # checked on 1001-1010 (0.228 -> 0.162 m); see docs/beyond-the-paper.md
+    maneuver_nis=None,
+    imm_high_factor=30.0,
+    imm_p_enter=0.002,
+    imm_p_leave=0.3,
+)
+
+
+def params_from_config(config: Any) -> TrackerParams:
+    """The follower's tracker settings for a FollowerConfig: FOLLOWER_PARAMS < the config's ``tracker_*`` fields
+    (the sensor: angle geometry, moving average, angle sigma in deg, motion-model noise, IMM, height sigma); the
+    tag and antenna heights always from the config (ground at the take-off point)."""
+    over = {}
+    for f in fields(TrackerParams):
+        v = getattr(config, "tracker_" + f.name, None)
+        if v is not None:
+            over[f.name] = v
+    if getattr(config, "tracker_aoa_sigma_deg", None) is not None:
+        over["aoa_sigma_rad"] = math.radians(float(config.tracker_aoa_sigma_deg))
+    p = replace(FOLLOWER_PARAMS, **over)
+    return replace(p, tag_height_m=config.tag_height_m, antenna_height_m=config.antenna_height_m, ground_z_m=0.0)
 
 
 # The replay-tuned set (sim/evaluate/replay_flight.py, open-loop over the paper's recorded flights, on the

@@ -99,7 +99,7 @@ def test_acceleration_limited():
     # the target jumps 3 m away (re-init after a loss): the command may not jump by more than a_max * dt
     c.tracker.reset()
     cmd = c.on_measurement(meas(1.0, (4.5, 0.0), (0.0, 0.0), 0.0, 99), state(t=1.0), 1.0)
-    assert math.hypot(cmd.vx_m_s, cmd.vy_m_s) <= c.law["max_accel_m_s2"] * 0.1 + 0.05
+    assert math.hypot(cmd.vx_m_s, cmd.vy_m_s) <= c.params.max_accel_m_s2 * 0.1 + 0.05
 
 
 def test_no_command_before_the_first_angle():
@@ -149,9 +149,9 @@ def test_radial_integral_and_feed_forward_gain_remove_a_velocity_deficit():
 
 def test_law_constants_come_from_the_config_and_zero_is_a_value():
     c = make_controller("uwbf", cfg(ff_gain=0.0, lead_s=0.3, max_accel_m_s2=12.0))
-    assert c.law["ff_gain"] == 0.0 and c.law["lead_s"] == 0.3 and c.law["max_accel_m_s2"] == 12.0
+    assert c.params.ff_gain == 0.0 and c.params.lead_s == 0.3 and c.params.max_accel_m_s2 == 12.0
     d = make_controller("uwbf", cfg())
-    assert d.law["ff_gain"] == 1.0 and d.law["radial_ki"] == 0.0 and d.law["max_accel_m_s2"] == 5.0  # null: default
+    assert d.params.ff_gain == 1.0 and d.params.radial_ki == 0.0 and d.params.max_accel_m_s2 == 5.0  # null: default
     # no feed-forward at all: the drone trails a walking target by about v / kp
     assert _follow_a_slow_vehicle(c) > _follow_a_slow_vehicle(d) + 0.3
 

@@ -1,32 +1,37 @@
-"""Control laws of the follower and their registry: ``make_controller(name, config)``."""
+"""Control laws of the follower and their registry: ``make_controller(name, config)``.
+
+CONTROLLERS maps a name to the law's class; the class is called with the FollowerConfig and must satisfy the
+Controller protocol (controllers/base.py). Adding a law: docs/contracts.md, "Adding a controller".
+"""
 
 from __future__ import annotations
 
-import importlib
-
 from services.follower.config import FollowerConfig
 from services.follower.controllers.base import ControlCommand, Controller, MountedMeasurement
+from services.registry import Registry
 
-# name -> "module:class"; imported only when asked for (uwbf.py belongs to the tracker issue)
-CONTROLLERS: dict[str, str] = {
-    "paper": "services.follower.controllers.paper:PaperController",
-    "uwbf": "services.follower.controllers.uwbf:UwbfController",
-}
+CONTROLLERS = Registry(
+    "controller",
+    {
+        "paper": "services.follower.controllers.paper:PaperController",
+        "uwbf": "services.follower.controllers.uwbf:UwbfController",
+    },
+)
 
 
 def make_controller(name: str, config: FollowerConfig) -> Controller:
-    """The control law ``name`` built for ``config``; ValueError for an unknown name."""
-    target = CONTROLLERS.get(name)
-    if target is None:
-        raise ValueError(f"unknown controller {name!r}: choose one of {', '.join(sorted(CONTROLLERS))}")
-    module_name, cls_name = target.split(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name == module_name:
-            raise ValueError(f"controller {name!r} is not available ({module_name} is missing)") from None
-        raise
-    return getattr(module, cls_name)(config)
+    """The control law ``name`` built for ``config``; ValueError naming the choices for an unknown name."""
+    return CONTROLLERS.load(name)(config)
 
 
-__all__ = ["CONTROLLERS", "ControlCommand", "Controller", "MountedMeasurement", "make_controller"]
+def load_calibration(path: str | None):
+    """The UWB calibration written by `uwbf uwb characterize` (services.uwb_driver.calibration.Calibration), or
+    None without a path; CalibrationError (a ValueError) names the file."""
+    if not path:
+        return None
+    from services.uwb_driver.calibration import Calibration
+
+    return Calibration.load(path)
+
+
+__all__ = ["CONTROLLERS", "ControlCommand", "Controller", "MountedMeasurement", "load_calibration", "make_controller"]

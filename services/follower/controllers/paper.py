@@ -13,27 +13,10 @@ import math
 
 from schemas.vehicle import VehicleState
 from services.follower.config import FollowerConfig
+from services.follower.controllers import load_calibration
 from services.follower.controllers.base import ControlCommand, MountedMeasurement
-
-
-def wrap_pi(a: float) -> float:
-    """An angle wrapped into (-pi, pi], rad."""
-    w = math.fmod(a + math.pi, 2.0 * math.pi)
-    if w <= 0.0:
-        w += 2.0 * math.pi
-    return w - math.pi
-
-
-def antenna_height_above_tag_m(z_ned_m: float, antenna_height_m: float, tag_height_m: float) -> float:
-    """dh = (-z_ned + h_d) - h_t: height of the antenna above the tag, m."""
-    return (-z_ned_m + antenna_height_m) - tag_height_m
-
-
-def planar_range_m(slant_range_m: float, dh_m: float) -> float | None:
-    """Eq. 3: the planar range rho* from the slant range, m; None when rho <= |dh| (no planar solution)."""
-    if slant_range_m <= abs(dh_m):
-        return None
-    return math.sqrt(slant_range_m * slant_range_m - dh_m * dh_m)
+# eq. 3 and the angle wrap live in services.geometry; safety.py, inputs.py and tests import them from here still
+from services.geometry import antenna_height_above_tag_m, planar_range_m, wrap_pi
 
 
 def pid_speed_m_s(kp: float, kd: float, ki: float, d_m: float, d_prev_m: float | None, integral_m: float, dt_s: float | None, integral_dt_s: float) -> float:
@@ -42,15 +25,6 @@ def pid_speed_m_s(kp: float, kd: float, ki: float, d_m: float, d_prev_m: float |
     if d_prev_m is not None and dt_s is not None and dt_s > 0.0:
         v += kd * (d_m - d_prev_m) / dt_s
     return v
-
-
-def load_calibration(path: str | None):
-    """The UWB calibration written by `uwbf uwb characterize`, or None; CalibrationError (ValueError) names the file."""
-    if not path:
-        return None
-    from services.uwb_driver.calibration import Calibration
-
-    return Calibration.load(path)
 
 
 class PaperController:

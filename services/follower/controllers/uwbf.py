@@ -38,86 +38,78 @@ Loss of measurements: between samples the tracker predicts (covariance grows) an
 following the prediction; the core hovers after ``hover_after_s`` and lands after ``land_after_s`` (the
 uwbf presets give a longer predict phase: 1.5 s, then hover, land at 4 s).
 
-Tracker settings: TRACKER_DEFAULTS (the real device: array angle, PAVRG 10), then the FollowerConfig
-fields ``tracker_aoa_geometry``, ``tracker_average_n``, ``tracker_aoa_sigma_deg``, ``tracker_accel_psd_m2_s3``, ``tracker_height_sigma_m``, ``tracker_imm_*``
-(the simulation scenarios set planar / 1 to match their sensor); tag and antenna heights, and
-``calibration_file``, always come from the config. The tracker must match the sensor: a moving-average
+Parameters: UwbfParams (the gains and distances from FollowerConfig; the law's own constants default there,
+a FollowerConfig field of the same name overrides each). Tracker settings: services.follower.tracker
+(FOLLOWER_PARAMS, the real device: array angle, PAVRG 10; then the FollowerConfig fields ``tracker_*``: the
+simulation scenarios set planar / 1 to match their sensor); tag and antenna heights, and ``calibration_file``,
+always come from the config. The tracker must match the sensor: a moving-average
 sensor read as white makes the heading loop unstable (the lagged angle follows the drone's own yaw).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import fields, replace
+from dataclasses import MISSING, dataclass, fields
 
 import numpy as np
 
 from schemas.vehicle import VehicleState
 from services.follower.config import FollowerConfig
+from services.follower.controllers import load_calibration
 from services.follower.controllers.base import ControlCommand, MountedMeasurement
-from services.follower.tracker import TargetTracker, TrackerParams
+from services.follower.filters import LowPass, ReversalDetector, ScalarIntegrator, SlewLimiter, VectorIntegrator
+from services.follower.tracker import TargetTracker, params_from_config
+from services.geometry import antenna_height_above_tag_m, planar_range_m, wrap_pi
 
-# Defaults of the law's own constants (a FollowerConfig field of the same name overrides each).
-LAW_DEFAULTS = {
-    "max_accel_m_s2": 5.0,  # limit on the change of the commanded velocity, m/s^2
-    "integral_limit_m_s": 0.3,  # |Ki * integral| at most this, m/s
-    "max_dt_s": 0.5,  # longer gaps between commands are treated as this (s) for the limits
-    "yaw_deadband_rad": math.radians(3.0),  # heading errors below this are not corrected
-    "behind_blend_m_s": 4.0,  # target speed of the full blend behind its velocity, m/s (0: line of sight only)
-    "behind_from_m_s": 0.3,  # ... the blend starts above this target speed, m/s
-    "ff_caution": 1.0,  # feed-forward gain = s^2 / (s^2 + this * velocity variance)
-    "ff_tau_s": 0.0,  # low-pass time constant of the feed-forward, s (0: none)
-    "brake_factor": 3.0,  # the acceleration limit times this when the commanded speed decreases
-    "report_after_updates": 5,  # publish the target estimate from this many samples after a (re)start
-    "radial_from_range": 1.0,  # weight of the measured planar range in the radial error (0: tracker only)
-    "ff_gain": 1.0,  # feed-forward multiple of the tracked target velocity (> 1: makes up the vehicle's velocity deficit)
-    "lead_s": 0.0,  # the stand-off point is taken from the target predicted this far ahead, s (the vehicle's lag)
-    "radial_ki": 0.0,  # integral gain on the range error along the line of sight, (m/s)/(m s) (no reset at turns)
-    "radial_integral_limit_m_s": 0.5,  # |radial_ki * its integral| at most this, m/s
-}
-# What the tracker must know about the sensor: how the angle is formed (array / planar) and the
-# firmware's moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default).
-# Chosen on the paper-real scenario (measured CH5 model), seeds 1-3: aoa sigma 2/6 deg x accel 0.1/0.3
-# (the device's angle error is mostly slow bias, not the 1.5 deg of white-looking noise it shows at rest).
-TRACKER_DEFAULTS = TrackerParams(
-    accel_psd_m2_s3=0.1,
-    range_sigma_m=0.03,
-    aoa_sigma_rad=math.radians(6.0),
-    average_n=10,
-    aoa_cone_rad=math.radians(60.0),
-    aoa_geometry="array",
-    max_speed_m_s=3.0,  # a walking person or a ground robot: faster estimates are a diverging filter
-    # turn-aware two-mode IMM (CV + a manoeuvre mode with 30x the acceleration density) instead of the
-    # NIS-triggered widening (maneuver_nis): chosen on paper-sim seeds 1-10 (worst axis 0.164 -> 0.147 m),
-    # checked on 1001-1010 (0.228 -> 0.162 m); see docs/beyond-the-paper.md
-    maneuver_nis=None,
-    imm_high_factor=30.0,
-    imm_p_enter=0.002,
-    imm_p_leave=0.3,
-)
+_LOS_MIN_M = 1e-3  # closer than this the line of sight has no direction (the heading's reverse is used)
 
 
-def _tracker_params(config: FollowerConfig) -> TrackerParams:
-    """Tracker settings: TRACKER_DEFAULTS < the FollowerConfig.tracker_* fields (the sensor: angle geometry,
-    moving average, angle sigma, motion-model noise); the heights always from the config (ground at the
-    take-off point)."""
-    over = {}
-    for f in fields(TrackerParams):
-        v = getattr(config, "tracker_" + f.name, None)
-        if v is not None:
-            over[f.name] = v
-    if getattr(config, "tracker_aoa_sigma_deg", None) is not None:
-        over["aoa_sigma_rad"] = math.radians(float(config.tracker_aoa_sigma_deg))
-    p = replace(TRACKER_DEFAULTS, **over)
-    return replace(p, tag_height_m=config.tag_height_m, antenna_height_m=config.antenna_height_m, ground_z_m=0.0)
+@dataclass(frozen=True)
+class UwbfParams:
+    """The uwbf law's parameters; units in the names. The first group comes from FollowerConfig as it is; the
+    law's own constants default here, and a FollowerConfig field of the same name, when set, overrides each."""
+
+    following_distance_m: float  # stand-off distance D from the target, m
+    min_distance_m: float  # no approach inside this, m
+    max_speed_m_s: float  # |v| limit, m/s
+    kp: float  # on the position error, (m/s)/m
+    kd: float  # on the velocity error v_ff - v_drone, (m/s)/(m/s)
+    ki: float  # on the position error's integral, (m/s)/(m s)
+    nominal_dt_s: float  # the step of the first command (no previous one), s
+    flight_height_m: float  # z setpoint = -this, m
+    max_accel_m_s2: float = 5.0  # limit on the change of the commanded velocity, m/s^2
+    integral_limit_m_s: float = 0.3  # |Ki * integral| at most this, m/s
+    max_dt_s: float = 0.5  # longer gaps between commands are treated as this (s) for the limits
+    yaw_deadband_rad: float = math.radians(3.0)  # heading errors below this are not corrected
+    behind_blend_m_s: float = 4.0  # target speed of the full blend behind its velocity, m/s (0: line of sight only)
+    behind_from_m_s: float = 0.3  # ... the blend starts above this target speed, m/s
+    ff_caution: float = 1.0  # feed-forward gain = s^2 / (s^2 + this * velocity variance)
+    ff_tau_s: float = 0.0  # low-pass time constant of the feed-forward, s (0: none)
+    brake_factor: float = 3.0  # the acceleration limit times this when the commanded speed decreases
+    report_after_updates: float = 5.0  # publish the target estimate from this many samples after a (re)start
+    radial_from_range: float = 1.0  # weight of the measured planar range in the radial error (0: tracker only)
+    ff_gain: float = 1.0  # feed-forward multiple of the tracked target velocity (> 1: makes up the vehicle's velocity deficit)
+    lead_s: float = 0.0  # the stand-off point is taken from the target predicted this far ahead, s (the vehicle's lag)
+    radial_ki: float = 0.0  # integral gain on the range error along the line of sight, (m/s)/(m s) (no reset at turns)
+    radial_integral_limit_m_s: float = 0.5  # |radial_ki * its integral| at most this, m/s
+    turn_reset_speed_m_s: float = 0.3  # the integral is reset when a target faster than this reverses (> 90 deg)
+    range_max_age_s: float = 0.5  # the measured planar range steers the radial error for this long after its stamp, s
+    yaw_min_distance_m: float = 0.2  # closer to the tracked target than this the heading is kept, m
+
+    @classmethod
+    def from_config(cls, config: FollowerConfig) -> UwbfParams:
+        vals = {}
+        for f in fields(cls):
+            v = getattr(config, f.name, None)
+            if f.default is MISSING:
+                vals[f.name] = v
+            else:
+                vals[f.name] = float(f.default if v is None else v)
+        return cls(**vals)
 
 
-def _load_calibration(path: str | None):
-    if not path:
-        return None
-    from services.uwb_driver.calibration import Calibration
-
-    return Calibration.load(path)  # CalibrationError (a ValueError) names the file
+# the defaults of the law's own constants, by name (`uwbf tune` starts a null config field from these)
+LAW_DEFAULTS: dict[str, float] = {f.name: f.default for f in fields(UwbfParams) if f.default is not MISSING}
 
 
 class UwbfController:
@@ -127,29 +119,32 @@ class UwbfController:
 
     def __init__(self, config: FollowerConfig) -> None:
         self.config = config
-        self.law = {k: float(v if getattr(config, k, None) is None else getattr(config, k)) for k, v in LAW_DEFAULTS.items()}
-        self.tracker = TargetTracker(_tracker_params(config), _load_calibration(config.calibration_file))
+        self.params = p = UwbfParams.from_config(config)
+        self.tracker = TargetTracker(params_from_config(config), load_calibration(config.calibration_file))
+        self._integral = VectorIntegrator(p.ki, p.integral_limit_m_s)
+        self._radial = ScalarIntegrator(p.radial_ki, p.radial_integral_limit_m_s) if p.radial_ki > 0 else None
+        self._ff_filter = LowPass(p.ff_tau_s) if p.ff_tau_s > 0 else None
+        self._slew = SlewLimiter(p.max_accel_m_s2, p.brake_factor)
+        self._turn = ReversalDetector(p.turn_reset_speed_m_s)
         self.reset()
 
     def reset(self) -> None:
-        """Forgets the integral and the command history; the tracker keeps its estimate (it is still valid
-        after a hover) unless it was never initialized."""
-        self._integral = np.zeros(2)
-        self._v_prev: np.ndarray | None = None
+        """Forgets the integrals, the filters and the command history; the tracker keeps its estimate (it is
+        still valid after a hover) unless it was never initialized."""
+        for f in (self._integral, self._radial, self._ff_filter, self._slew, self._turn):
+            if f is not None:
+                f.reset()
         self._t_prev: float | None = None
-        self._target_dir: np.ndarray | None = None
-        self._v_ff_prev: np.ndarray | None = None
         self._rho_meas: float | None = None
         self._rho_stamp: float | None = None
-        self._radial_integral = 0.0
 
     def on_measurement(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> ControlCommand | None:
         c = self.config
-        dh = (-vehicle.z_m + c.antenna_height_m) - c.tag_height_m  # eq. 3: antenna above the tag, m
+        dh = antenna_height_above_tag_m(vehicle.z_m, c.antenna_height_m, c.tag_height_m)
         r = m.range_m
         if self.tracker.calibration is not None:
             r = self.tracker.calibration.correct(r, m.aoa_rad)[0]
-        self._rho_meas = math.sqrt(r * r - dh * dh) if r > abs(dh) else None
+        self._rho_meas = planar_range_m(r, dh)
         self._rho_stamp = m.stamp
         self._update_tracker(m, vehicle)
         cmd = self._command(vehicle, now)
@@ -175,128 +170,114 @@ class UwbfController:
         est = self.tracker.estimate(now)
         if est is None:
             return None
-        c = self.config
+        p = self.params
         p_t, v_t, cov = est
         p_d = np.array([vehicle.x_m, vehicle.y_m])
         v_d = np.array([vehicle.vx_m_s, vehicle.vy_m_s])
         rel = p_d - p_t
         dist = float(np.hypot(rel[0], rel[1]))
-        if dist > 1e-3:
+        if dist > _LOS_MIN_M:
             u = rel / dist
         else:
             u = -np.array([math.cos(vehicle.yaw_rad), math.sin(vehicle.yaw_rad)])
-        # stand-off direction: the line of sight, blended toward "behind the target's velocity" when it walks
-        # fast and surely (law "behind_blend_m_s": speed of the full blend; 0 = line of sight only)
-        u_sp = u
-        speed_t0 = float(np.hypot(v_t[0], v_t[1]))
-        vb = self.law["behind_blend_m_s"]
-        v0 = self.law["behind_from_m_s"]
-        if vb > 0 and speed_t0 > v0:
-            w = min(1.0, (speed_t0 - v0) / max(vb - v0, 1e-3))
-            behind = -v_t / speed_t0
+        speed_t = float(np.hypot(v_t[0], v_t[1]))
+        p_sp = p_t + p.lead_s * v_t + p.following_distance_m * self._standoff_direction(u, v_t, speed_t)
+        e = self._radial_from_range(p_sp - p_d, u, v_d, v_t, now)
+        dt = p.nominal_dt_s if self._t_prev is None else min(max(now - self._t_prev, 0.0), p.max_dt_s)
+
+        # a target turning by more than 90 deg: the old integral belongs to the old direction
+        if self._turn.step(v_t, speed_t):
+            self._integral.reset()
+        v_ff = self._feed_forward(v_t, speed_t, cov, dt, e, u, dist)
+        v_pd = p.kp * e + p.kd * (v_ff - v_d)
+        # integral of the range error along the line of sight: a steady stand-off bias (the vehicle's velocity
+        # deficit on curves) in the one direction that does not turn with the target
+        if self._radial is not None and dt > 0 and dist > _LOS_MIN_M:
+            self._radial.add(float(e @ u), dt)
+            v_pd = v_pd + self._radial.output() * u
+        v = v_ff + v_pd + self._integral.output()
+        saturated = float(np.hypot(v[0], v[1])) > p.max_speed_m_s
+        if not saturated and dt > 0:  # anti-windup: the integral runs only while the command is not saturated
+            self._integral.add(e, dt)
+            v = v_ff + v_pd + self._integral.output()
+        v = self._limited(v, u, dist, dt)
+        self._t_prev = now
+        return self._output(v, vehicle, rel, dist, p_t, v_t, cov)
+
+    def _standoff_direction(self, u: np.ndarray, v_t: np.ndarray, speed_t: float) -> np.ndarray:
+        """The line of sight u, blended toward "behind the target's velocity" when it walks fast and surely
+        (``behind_blend_m_s``: speed of the full blend; 0 = line of sight only)."""
+        vb, v0 = self.params.behind_blend_m_s, self.params.behind_from_m_s
+        if vb > 0 and speed_t > v0:
+            w = min(1.0, (speed_t - v0) / max(vb - v0, 1e-3))
+            behind = -v_t / speed_t
             if float(behind @ u) > 0.0:  # never swing across the target: only when the drone is already behind
                 b = w * behind + (1 - w) * u
                 nb = float(np.hypot(b[0], b[1]))
                 if nb > 1e-6:
-                    u_sp = b / nb
-        lead = self.law["lead_s"]
-        p_sp = p_t + lead * v_t + c.following_distance_m * u_sp
-        e = p_sp - p_d
-        # the radial part from the measured planar range (relative, immune to jumps of the drone's own
-        # position estimate, e.g. GPS), carried forward by the relative velocity since its stamp
-        w = self.law["radial_from_range"]
-        if w > 0 and self._rho_meas is not None and self._rho_stamp is not None and now - self._rho_stamp <= 0.5:
+                    return b / nb
+        return u
+
+    def _radial_from_range(self, e: np.ndarray, u: np.ndarray, v_d: np.ndarray, v_t: np.ndarray, now: float) -> np.ndarray:
+        """The error's radial part from the measured planar range (relative, immune to jumps of the drone's own
+        position estimate, e.g. GPS), carried forward by the relative velocity since its stamp."""
+        p = self.params
+        w = p.radial_from_range
+        if w > 0 and self._rho_meas is not None and self._rho_stamp is not None and now - self._rho_stamp <= p.range_max_age_s:
             rho = self._rho_meas + float((v_d - v_t) @ u) * max(now - self._rho_stamp, 0.0)
             radial = float(e @ u)
-            e = e + w * ((c.following_distance_m - rho) - radial) * u
-        dt = c.nominal_dt_s if self._t_prev is None else min(max(now - self._t_prev, 0.0), self.law["max_dt_s"])
+            e = e + w * ((p.following_distance_m - rho) - radial) * u
+        return e
 
-        # a target turning by more than 90 deg: the old integral belongs to the old direction
-        speed_t = float(np.hypot(v_t[0], v_t[1]))
-        if speed_t > 0.3:
-            d_now = v_t / speed_t
-            if self._target_dir is not None and float(d_now @ self._target_dir) < 0.0:
-                self._integral[:] = 0.0
-            self._target_dir = d_now
-
-        # feed-forward weighted by how sure the tracker is of the target's velocity (Wiener-style gain):
-        # a velocity estimate within its own noise is not fed forward (it would excite the yaw/estimate loop)
-        pv = float(cov[2, 2] + cov[3, 3]) * self.law["ff_caution"]
+    def _feed_forward(self, v_t: np.ndarray, speed_t: float, cov: np.ndarray, dt: float, e: np.ndarray, u: np.ndarray, dist: float) -> np.ndarray:
+        """The target's velocity weighted by how sure the tracker is of it (Wiener-style gain: a velocity within
+        its own noise is not fed forward, it would excite the yaw/estimate loop), optionally low-passed; inside
+        the following distance its part toward the target fades out (none at min_distance)."""
+        p = self.params
+        pv = float(cov[2, 2] + cov[3, 3]) * p.ff_caution
         k_ff = speed_t**2 / (speed_t**2 + pv) if speed_t > 0 else 0.0
-        v_ff = self.law["ff_gain"] * k_ff * v_t
-        tau = self.law["ff_tau_s"]
-        if tau > 0:  # first-order low-pass of the feed-forward (the estimate's velocity is its noisiest part)
-            if self._v_ff_prev is None:
-                self._v_ff_prev = v_ff
-            else:
-                a = dt / (tau + dt) if dt > 0 else 0.0
-                self._v_ff_prev = self._v_ff_prev + a * (v_ff - self._v_ff_prev)
-            v_ff = self._v_ff_prev
-        # closer than the following distance: the part of the feed-forward that carries the drone toward the
-        # target fades out (to none at min_distance), so a target that turns or stops is not rammed
-        dist_used = c.following_distance_m - float(e @ u) if dist > 1e-3 else dist
-        if dist_used < c.following_distance_m and c.following_distance_m > c.min_distance_m:
+        v_ff = p.ff_gain * k_ff * v_t
+        if self._ff_filter is not None:  # the estimate's velocity is its noisiest part
+            v_ff = self._ff_filter.step(v_ff, dt)
+        dist_used = p.following_distance_m - float(e @ u) if dist > _LOS_MIN_M else dist
+        if dist_used < p.following_distance_m and p.following_distance_m > p.min_distance_m:
             toward = -u
             a_t = float(v_ff @ toward)
             if a_t > 0:
-                f = min(1.0, (c.following_distance_m - dist_used) / (c.following_distance_m - c.min_distance_m))
+                f = min(1.0, (p.following_distance_m - dist_used) / (p.following_distance_m - p.min_distance_m))
                 v_ff = v_ff - f * a_t * toward
-        v_pd = c.kp * e + c.kd * (v_ff - v_d)
-        # integral of the range error along the line of sight: a steady stand-off bias (the vehicle's velocity
-        # deficit on curves) in the one direction that does not turn with the target
-        rki = self.law["radial_ki"]
-        if rki > 0 and dt > 0 and dist > 1e-3:
-            self._radial_integral += float(e @ u) * dt
-            rl = self.law["radial_integral_limit_m_s"] / rki
-            self._radial_integral = min(max(self._radial_integral, -rl), rl)
-            v_pd = v_pd + rki * self._radial_integral * u
-        v_i = c.ki * self._integral
-        v = v_ff + v_pd + v_i
-        saturated = float(np.hypot(v[0], v[1])) > c.max_speed_m_s
-        if not saturated and dt > 0:
-            self._integral += e * dt
-            lim = self.law["integral_limit_m_s"]
-            iv = c.ki * self._integral
-            n = float(np.hypot(iv[0], iv[1]))
-            if n > lim and c.ki > 0:
-                self._integral *= lim / n
-            v = v_ff + v_pd + c.ki * self._integral
+        return v_ff
 
-        # the bubble: inside min_distance no velocity component toward the target
-        if dist < c.min_distance_m:
+    def _limited(self, v: np.ndarray, u: np.ndarray, dist: float, dt: float) -> np.ndarray:
+        """The bubble (inside min_distance no velocity component toward the target), the speed limit, then the
+        acceleration limit."""
+        p = self.params
+        if dist < p.min_distance_m:
             toward = -u
             a = float(v @ toward)
             if a > 0:
                 v = v - a * toward
-        # speed, then acceleration limit
         s = float(np.hypot(v[0], v[1]))
-        if s > c.max_speed_m_s:
-            v = v * (c.max_speed_m_s / s)
-        if self._v_prev is not None and dt > 0:
-            dv = v - self._v_prev
-            lim = self.law["max_accel_m_s2"] * dt
-            if float(np.hypot(v[0], v[1])) < float(np.hypot(self._v_prev[0], self._v_prev[1])):
-                lim *= self.law["brake_factor"]  # slowing down is allowed harder than speeding up
-            n = float(np.hypot(dv[0], dv[1]))
-            if n > lim:
-                v = self._v_prev + dv * (lim / n)
-        self._v_prev = v.copy()
-        self._t_prev = now
+        if s > p.max_speed_m_s:
+            v = v * (p.max_speed_m_s / s)
+        return self._slew.step(v, dt)
 
+    def _output(self, v: np.ndarray, vehicle: VehicleState, rel: np.ndarray, dist: float, p_t, v_t, cov) -> ControlCommand:
+        p = self.params
         # status: the filtered estimate at the latest measurement's stamp (FollowerStatus.measurement_age_s
         # says how old it is; the evaluation judges it against the truth then); control uses the prediction
         at_meas = self.tracker.estimate()
         p_rep, v_rep, cov_rep = at_meas if at_meas is not None else (p_t, v_t, cov)
-        bearing = math.atan2(-rel[1], -rel[0]) if dist > 0.2 else vehicle.yaw_rad
+        bearing = math.atan2(-rel[1], -rel[0]) if dist > p.yaw_min_distance_m else vehicle.yaw_rad
         # a dead band on the heading: small bearing errors are left to the next sample (damps the loop
         # heading -> measurement timing -> estimate -> heading)
-        if abs(math.remainder(bearing - vehicle.yaw_rad, 2 * math.pi)) < self.law["yaw_deadband_rad"]:
+        if abs(wrap_pi(bearing - vehicle.yaw_rad)) < p.yaw_deadband_rad:
             bearing = vehicle.yaw_rad
         # the estimate is published once it rests on a few samples (right after a (re)start it rests on one)
-        report = self.tracker.updates_since_init >= self.law["report_after_updates"]
+        report = self.tracker.updates_since_init >= p.report_after_updates
         status = {
             "planar_range_m": dist,
-            "range_error_m": dist - c.following_distance_m,
+            "range_error_m": dist - p.following_distance_m,
             "theta_rad": bearing,
             "target_x_m": float(p_rep[0]) if report else None,
             "target_y_m": float(p_rep[1]) if report else None,
@@ -304,7 +285,13 @@ class UwbfController:
             "target_vx_m_s": float(v_rep[0]),
             "target_vy_m_s": float(v_rep[1]),
             "speed_cmd_m_s": float(np.hypot(v[0], v[1])),
-            "integral_m_s": float(np.hypot(*(c.ki * self._integral))),
-            "z_cmd_m": -c.flight_height_m,
+            "integral_m_s": float(np.hypot(*self._integral.output())),
+            "z_cmd_m": -p.flight_height_m,
         }
-        return ControlCommand(vx_m_s=float(v[0]), vy_m_s=float(v[1]), z_m=-c.flight_height_m, yaw_rad=bearing, status=status)
+        return ControlCommand(vx_m_s=float(v[0]), vy_m_s=float(v[1]), z_m=-p.flight_height_m, yaw_rad=bearing, status=status)
+
+
+# the private names core.py imported (now services.follower.tracker.params_from_config and
+# services.follower.controllers.load_calibration), kept until it switches
+_tracker_params = params_from_config
+_load_calibration = load_calibration
