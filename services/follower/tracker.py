@@ -145,22 +145,18 @@ def params_from_config(config: Any) -> TrackerParams:
     return replace(p, tag_height_m=config.tag_height_m, antenna_height_m=config.antenna_height_m, ground_z_m=0.0)
 
 
-# The replay-tuned set (sim/evaluate/replay_flight.py, open-loop over the paper's recorded flights, on the
-# recorded device: PAVRG 10, array angle). Selected on a small grid (accel_psd 0.02/0.1/0.5, aoa sigma 3/6/10 deg,
-# average_n 1/10) on flight 2024-05-27T16-30-37 calibrated from 17-13-45; the best on 17-13-45 (3 deg) gives the
-# same figures within 2 mm. That choice looked at the reported flights' errors, so the replay uses it only with
-# --no-select (and as the base whose AoA sigma and accel psd flight_fit's cross-validation replaces). It differs
-# from the follower's set on purpose: no IMM, a slower motion model, the replay's 5 m/s speed clamp. Spelled out
-# field by field, so it does not move when the follower's defaults do.
-REPLAY_TUNED_PARAMS = TrackerParams(
+# The replay-tuned set (sim/evaluate: open loop over the paper's recorded flights, on the recorded device:
+# PAVRG 10, array angle). Selected on a small grid (accel_psd 0.02/0.1/0.5, aoa sigma 3/6/10 deg, average_n 1/10)
+# on flight 2024-05-27T16-30-37 calibrated from 17-13-45; the best on 17-13-45 (3 deg) gives the same figures
+# within 2 mm. That choice looked at the reported flights' errors, so the replay uses it only with --no-select
+# (and as the base whose AoA sigma and accel psd flight_fit's cross-validation replaces). It differs from the
+# follower's set on purpose, in these fields only: a slower motion model, a larger range noise, no IMM, and the
+# replay's 5 m/s speed clamp.
+REPLAY_TUNED_PARAMS = replace(
+    FOLLOWER_PARAMS,
     accel_psd_m2_s3=0.02,
     range_sigma_m=0.04,
-    aoa_sigma_rad=math.radians(6.0),
-    average_n=10,
-    aoa_cone_rad=math.radians(60.0),
-    aoa_geometry="array",
     max_speed_m_s=5.0,
-    maneuver_nis=None,
     imm_high_factor=None,
     imm_p_enter=0.02,
     imm_p_leave=0.2,
