@@ -152,7 +152,7 @@ def test_health_says_whether_the_service_has_a_clock(procs, router, zsession):
     from schemas.keys import SIM_CLOCK
     from schemas.keys import health_key
 
-    procs.start([sys.executable, "-m", "tests.foundation.demo_service", "--connect", router, "--clock", "sim"])
+    procs.start([sys.executable, "-m", "tests.runtime.demo_service", "--connect", router, "--clock", "sim"])
 
     def health():
         for reply in zsession.get(health_key("uav1", "demo"), timeout=1.0):

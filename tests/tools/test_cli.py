@@ -9,7 +9,7 @@ import pytest
 
 from tests.conftest import read_json_lines, uwbf_cmd, wait_for
 
-DEMO = ["-m", "tests.foundation.demo_service"]
+DEMO = ["-m", "tests.runtime.demo_service"]
 
 
 def _demo(procs, router, *extra):
