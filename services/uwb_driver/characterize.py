@@ -161,6 +161,13 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Path) -> None:
+    """Writes a figure as a PNG (110 dpi) and frees it."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+
+
 def _xy(range_cm, angle_deg):
     """Plan view in cm: x to the right (positive angle), y ahead of the antenna face."""
     a = np.radians(angle_deg)
@@ -178,9 +185,7 @@ def fig_offsets(offsets: list[OffsetRecording], path: Path) -> None:
     ax.set_ylabel("PDoA with the tag at 0 deg (deg)")
     ax.set_title("PDoA offset against distance (paper Fig. 9)")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_clouds(placements: list[Placement], channel: int, path: Path, cal: Calibration | None = None) -> None:
@@ -211,9 +216,7 @@ def fig_clouds(placements: list[Placement], channel: int, path: Path, cal: Calib
         ax.grid(alpha=0.3)
         ax.set_title(f"channel {channel}: {'raw' if k == 0 else 'calibrated (leave-none-out fit)'}; + = true position")
     fig.suptitle(f"Location test, channel {channel} (paper Fig. {10 if channel == 9 else 13})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_distribution(p: Placement, path: Path) -> dict:
@@ -232,9 +235,7 @@ def fig_distribution(p: Placement, path: Path) -> dict:
         ax.legend()
         stats[name] = (mu - truth, sd)
     fig.suptitle(f"channel {p.channel}, {p.range_cm:.0f} cm, {p.angle_deg:+.0f} deg (paper Figs. 11-12 / 14-15)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return stats
 
 
@@ -251,9 +252,7 @@ def fig_heights(placements: list[Placement], path: Path) -> None:
     ax.set_title("Angle at several tag heights, 200 cm planar (paper Fig. 16)")
     ax.legend()
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_behind(placements: list[Placement], path: Path) -> None:
@@ -274,9 +273,7 @@ def fig_behind(placements: list[Placement], path: Path) -> None:
     ax.set_title("In front of vs behind the antenna at 100 cm, channel 9 (paper Fig. 17)")
     ax.legend(markerscale=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig_calibration(cal: Calibration, path: Path) -> None:
@@ -295,9 +292,7 @@ def fig_calibration(cal: Calibration, path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend()
     fig.suptitle(f"Calibration tables, channel {cal.channel} (grey: not trusted)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _row(label: str, e: Errors) -> str:

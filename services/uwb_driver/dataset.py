@@ -66,30 +66,29 @@ def channels(root: str | Path) -> list[int]:
     return out
 
 
+# placements by range and angle: (kind, AoA files below Aoas/, their names, the AoA file's prefix -> the range file's)
+_RANGE_ANGLE_SETS = (
+    ("grid", "RANGE_*/AOA__*.csv", _GRID, "AOA__", "RANGE__"),
+    ("behind", "DIETRO_*/dietro_AOA__*.csv", _BEHIND, "dietro_AOA__", "dietro_RANGE__"),
+)
+
+
 def load_channel(root: str | Path, channel: int) -> list[Placement]:
     """Every placement of one channel (grid, heights, behind); pairs AoA and range files by placement."""
     base = Path(root) / f"misure_CH{channel}"
     if not base.is_dir():
         raise FileNotFoundError(f"{base} does not exist")
     out: list[Placement] = []
-    for f in sorted((base / "Aoas").glob("RANGE_*/AOA__*.csv")):
-        m = _GRID.match(f.name)
-        if not m:
-            continue
-        rf = base / "Ranges" / f.parent.name / f.name.replace("AOA__", "RANGE__", 1)
-        if not rf.exists():
-            continue
-        a, r = _pair(_read(f), _read(rf))
-        out.append(Placement(channel, "grid", float(m.group(1)), float(m.group(2)), None, a, r))
-    for f in sorted((base / "Aoas").glob("DIETRO_*/dietro_AOA__*.csv")):
-        m = _BEHIND.match(f.name)
-        if not m:
-            continue
-        rf = base / "Ranges" / f.parent.name / f.name.replace("dietro_AOA__", "dietro_RANGE__", 1)
-        if not rf.exists():
-            continue
-        a, r = _pair(_read(f), _read(rf))
-        out.append(Placement(channel, "behind", float(m.group(1)), float(m.group(2)), None, a, r))
+    for kind, pattern, name_re, aoa_prefix, range_prefix in _RANGE_ANGLE_SETS:
+        for f in sorted((base / "Aoas").glob(pattern)):
+            m = name_re.match(f.name)
+            if not m:
+                continue
+            rf = base / "Ranges" / f.parent.name / f.name.replace(aoa_prefix, range_prefix, 1)
+            if not rf.exists():
+                continue
+            a, r = _pair(_read(f), _read(rf))
+            out.append(Placement(channel, kind, float(m.group(1)), float(m.group(2)), None, a, r))
     for f in sorted((base / "Aoas").glob("MISURE_ALTEZZE/H_*/AOA__*.csv")):
         m = _HEIGHT.match(f.name)
         if not m:

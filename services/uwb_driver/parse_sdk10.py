@@ -12,19 +12,8 @@ import re
 
 import msgspec
 
-from services.uwb_driver.reports import (
-    MAX_AOA_DEG,
-    MAX_BLOCK,
-    MAX_PDOA_DEG,
-    MAX_RANGE_CM,
-    BlockReport,
-    DeviceEvent,
-    ParseError,
-    TagResult,
-    integer,
-    norm_addr,
-    number,
-)
+from services.uwb_driver.reports import (MAX_AOA_DEG, MAX_BLOCK, MAX_PDOA_DEG, MAX_RANGE_CM, BlockReport, DeviceEvent, ParseError,
+                                         TagResult, integer, norm_addr, number)
 
 _TOP_KEYS = {"Block", "results", "RSSI_dBm", "NLOS_%"}
 # CFO_ppm (a float) replaces CFO_100ppm in some SDK builds

@@ -15,17 +15,8 @@ from __future__ import annotations
 
 import re
 
-from services.uwb_driver.reports import (
-    MAX_AOA_DEG,
-    MAX_BLOCK,
-    MAX_PDOA_DEG,
-    MAX_RANGE_CM,
-    BlockReport,
-    DeviceEvent,
-    ParseError,
-    TagResult,
-    norm_addr,
-)
+from services.uwb_driver.reports import (MAX_AOA_DEG, MAX_BLOCK, MAX_PDOA_DEG, MAX_RANGE_CM, BlockReport, DeviceEvent, ParseError,
+                                         TagResult, norm_addr)
 
 HEADER = "SESSION_INFO_NTF:"
 STATUSES = {

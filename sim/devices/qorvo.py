@@ -44,6 +44,26 @@ _CALKEY = re.compile(r"^ant_pair0\.ch(5|9)\.pdoa\.offset$")
 _INITF11_OPT = re.compile(r"^-([A-Z_]+)(=(-?[0-9A-Fa-fx:,]+|\[[0-9,]+\]|[A-Z_]+))?$")
 
 
+def _bounded_int(text: str, low: int, high: int, what: str) -> int:
+    n = int(text)
+    if not low <= n <= high:
+        raise ValueError(f"{what} out of range")
+    return n
+
+
+def _antenna_name(text: str) -> str:
+    name = text.upper()
+    if name not in ANTENNAS:
+        raise ValueError("unknown antenna")
+    return name
+
+
+def _diag_flag(text: str) -> int:
+    if text not in ("0", "1"):
+        raise ValueError("DIAG 0|1")
+    return int(text)
+
+
 def js(body: str) -> str:
     """``JS`` + 4 hex digits of the body's length + the JSON body."""
     return f"JS{len(body.encode()):04X}{body}"
@@ -339,44 +359,30 @@ class QorvoEmulator:
         self.role = None
         self._print("ok")
 
-    def _cmd_pavrg(self, args: list[str]) -> None:
+    def _set_while_idle(self, args: list[str], attr: str, parse) -> bool:
+        """A setting the device takes only while idle: ``parse(args[0])`` (ValueError when bad) becomes ``attr``;
+        no argument leaves it. False (and "error" printed) while running."""
         if not self._idle_only():
-            return
+            return False
         if args:
-            n = int(args[0])
-            if not 1 <= n <= 255:
-                raise ValueError("PAVRG out of range")
-            self.pavrg = n
-        self._print(js(f'{{"AVERAGE":{self.pavrg}}}'))
+            setattr(self, attr, parse(args[0]))
+        return True
+
+    def _cmd_pavrg(self, args: list[str]) -> None:
+        if self._set_while_idle(args, "pavrg", lambda a: _bounded_int(a, 1, 255, "PAVRG")):
+            self._print(js(f'{{"AVERAGE":{self.pavrg}}}'))
 
     def _cmd_pdoaoff(self, args: list[str]) -> None:
-        if not self._idle_only():
-            return
-        if args:
-            d = int(args[0])
-            if not -180 <= d <= 180:
-                raise ValueError("PDOAOFF out of range")
-            self.pdoaoff = d
-        self._print(js(f'{{"PDOAOFF_deg":{self.pdoaoff}}}'))
+        if self._set_while_idle(args, "pdoaoff", lambda a: _bounded_int(a, -180, 180, "PDOAOFF")):
+            self._print(js(f'{{"PDOAOFF_deg":{self.pdoaoff}}}'))
 
     def _cmd_antenna(self, args: list[str]) -> None:
-        if not self._idle_only():
-            return
-        if args:
-            name = args[0].upper()
-            if name not in ANTENNAS:
-                raise ValueError("unknown antenna")
-            self.antenna = name
-        self._print("ok")
+        if self._set_while_idle(args, "antenna", _antenna_name):
+            self._print("ok")
 
     def _cmd_diag(self, args: list[str]) -> None:
-        if not self._idle_only():
-            return
-        if args:
-            if args[0] not in ("0", "1"):
-                raise ValueError("DIAG 0|1")
-            self.diag = int(args[0])
-        self._print("ok")
+        if self._set_while_idle(args, "diag", _diag_flag):
+            self._print("ok")
 
     def _cmd_save(self, args: list[str]) -> None:
         self.saved = {"pavrg": self.pavrg, "pdoaoff": self.pdoaoff, "antenna": self.antenna, "diag": self.diag, "calkeys": dict(self.calkeys)}
