@@ -28,6 +28,9 @@ M = TypeVar("M", bound=Message)
 # keys whose samples must not be dropped under congestion (commands, results, operator requests)
 _RELIABLE_TOPICS = {"vehicle/command", "vehicle/event", "follower/control"}
 
+_PUT = zenoh.SampleKind.PUT
+_UNKNOWN = object()  # a key whose type has not been looked up yet
+
 # the largest sample the bus accepts (payload bytes); every message of schemas/ is far below it
 MAX_SAMPLE_BYTES = 16384
 
@@ -202,20 +205,33 @@ class Bus:
     def subscribe(self, topic_or_key: str, callback: Callable[[Received], None], msg_type: type[M] | None = None) -> None:
         """Calls ``callback(Received)`` for every valid sample (on a Zenoh thread). Invalid samples are counted."""
         keyexpr = self.key(topic_or_key)
-        expected = msg_type if msg_type is not None else (type_for_key(keyexpr) if "*" not in keyexpr else None)
+        concrete = "*" not in keyexpr
+        # the type each key carries, looked up once per key (a wildcard subscription sees several)
+        types: dict[str, type[Message] | None] = {keyexpr: msg_type or type_for_key(keyexpr)} if concrete else {}
+        # the last encoding seen and its text: comparing Zenoh's Encoding objects is cheaper than formatting one
+        last_encoding: list = [None]  # (Encoding, its text), replaced as one tuple (callbacks may run on several threads)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            key = str(sample.key_expr)
-            if sample.kind != zenoh.SampleKind.PUT:
+            if sample.kind != _PUT:
                 return
-            size = len(sample.payload)
+            key = keyexpr if concrete else str(sample.key_expr)
+            payload = sample.payload
+            size = len(payload)
             if size > MAX_SAMPLE_BYTES:  # before any copy or decode: a flood of huge samples costs nothing here
                 self.stats.oversize[key] += 1
                 self.warn.warn(f"oversize:{key}", "dropped a %d-byte sample on %s (over %d bytes; %d so far)",
                                size, key, MAX_SAMPLE_BYTES, self.stats.oversize[key])
                 return
+            encoding = sample.encoding
+            seen = last_encoding[0]
+            if seen is None or encoding != seen[0]:
+                seen = last_encoding[0] = (encoding, str(encoding))
+            expected = types.get(key, _UNKNOWN)
+            if expected is _UNKNOWN:
+                expected = types[key] = msg_type or type_for_key(key)
             try:
-                msg = decode(sample.payload.to_bytes(), str(sample.encoding), key=key, expected=expected)
+                # the key only when no type is known from it: decode then names the key in its error
+                msg = decode(payload.to_bytes(), seen[1], key=None if expected is not None else key, expected=expected)
             except DecodeError as exc:
                 self.stats.invalid[key] += 1
                 self.stats.last_error = f"{key}: {exc}"
