@@ -19,15 +19,19 @@ import time
 os.environ.setdefault("MAVLINK20", "1")
 
 import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from schemas.vehicle import VehicleSetpoint  # noqa: E402
 from services.runtime.bus import Bus  # noqa: E402
 from services.runtime.config import CommonSettings  # noqa: E402
-from services.runtime.ports import free_port  # noqa: E402
+from services.px4_gateway.modes import custom_mode_of  # noqa: E402
+from services.runtime.ports import free_port, wait_port  # noqa: E402
 from services.runtime.procs import stop_process_groups  # noqa: E402
 from services.runtime.session import open_session  # noqa: E402
 
 YAW_STEP_RAD = 1e-4  # sample i is sent with yaw = (i % 10000) * YAW_STEP_RAD
+# the peer's HEARTBEAT: armed in OFFBOARD, as PX4 SIH reports it (0x91)
+ARMED_OFFBOARD_BASE_MODE = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
 def run(count: int, rate_hz: float) -> dict:
@@ -41,13 +45,7 @@ def run(count: int, rate_hz: float) -> dict:
     gw = subprocess.Popen([py, "-m", "services.cli", "px4-gateway", "--connect", endpoint, "--mavlink", f"udpin:127.0.0.1:{udp}",
                            "--no-check-params", "--no-request-rates", "--log-level", "warning"], **quiet)
     try:
-        port = int(endpoint.rsplit(":", 1)[1])
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            time.sleep(0.05)
+        wait_port(int(endpoint.rsplit(":", 1)[1]), 15.0)
         px4 = mavutil.mavlink_connection(f"udpout:127.0.0.1:{udp}", source_system=1, source_component=1)
         sent: dict[int, float] = {}
         got: dict[int, float] = {}
@@ -58,7 +56,8 @@ def run(count: int, rate_hz: float) -> dict:
             while not stop.is_set():
                 now = time.monotonic()
                 if now >= next_hb:
-                    px4.mav.heartbeat_send(2, 12, 0x91, 0x00060000, 4)
+                    px4.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, ARMED_OFFBOARD_BASE_MODE,
+                                           custom_mode_of("OFFBOARD"), mavlink.MAV_STATE_ACTIVE)
                     next_hb = now + 0.2
                 m = px4.recv_match(type="SET_POSITION_TARGET_LOCAL_NED", blocking=True, timeout=0.01)
                 if m is not None:

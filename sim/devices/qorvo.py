@@ -28,6 +28,7 @@ import tty
 from typing import Iterable
 
 from schemas.uwb import UwbMeasurement
+from services.geometry import wrap_pi
 
 ANTENNAS = {"NONE", "MAN5", "CPWING5", "CPWING9", "MONALISA5", "MONALISA9", "JOLIE5", "JOLIE9", "CUSTOM"}
 SDK11_STATUSES = {
@@ -431,10 +432,9 @@ class QorvoEmulator:
 
 
 def _ideal_pdoa_rad(aoa_rad: float, channel: int = 5) -> float:
-    """PDoA = 2 pi d sin(AoA) / lambda for the Jolie board (d = 17.88 mm), wrapped to +-pi."""
+    """PDoA = 2 pi d sin(AoA) / lambda for the Jolie board (d = 17.88 mm), wrapped into (-pi, pi]."""
     lam = 299_792_458.0 / (499.2e6 * (13 if channel == 5 else 16))
-    p = 2.0 * math.pi * 0.01788 * math.sin(aoa_rad) / lam
-    return math.atan2(math.sin(p), math.cos(p))
+    return wrap_pi(2.0 * math.pi * 0.01788 * math.sin(aoa_rad) / lam)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,7 +11,6 @@ import serial
 
 from schemas.uwb import UwbMeasurement
 from services.uwb_driver.parser import ReportParser
-from services.uwb_driver.reports import Reply
 from sim.devices.qorvo import QorvoEmulator
 
 

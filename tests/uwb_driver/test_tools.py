@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import DATASETS, uwbf_cmd, wait_for
+from conftest import DATASETS, uwbf_cmd
 from schemas.uwb import UwbMeasurement
 from services.uwb_driver.calibration import Calibration
 from sim.devices.qorvo import QorvoEmulator
