@@ -8,18 +8,23 @@ The caller paces the 10 Hz blocks and owns the seed (``rng``). A bad cfg raises 
 
 from __future__ import annotations
 
-import importlib
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from schemas.uwb import UwbMeasurement
+from services.registry import Registry
 
-MODELS: dict[str, str] = {
-    "gaussian": "sim.sensors.gaussian:GaussianSensor",
-    "firmware": "sim.sensors.firmware:FirmwareSensor",
-    "measured": "sim.sensors.measured:MeasuredSensor",
-}
+# model -> "module:class"; imported when used. Every class has ``from_cfg(cfg, rng)`` and ``MODEL_KEYS``
+# (sim/sensors/base.py) and answers the UwbSensor protocol.
+MODELS = Registry(
+    "sensor.model",
+    {
+        "gaussian": "sim.sensors.gaussian:GaussianSensor",
+        "firmware": "sim.sensors.firmware:FirmwareSensor",
+        "measured": "sim.sensors.measured:MeasuredSensor",
+    },
+)
 
 
 @runtime_checkable
@@ -33,15 +38,22 @@ class UwbSensor(Protocol):
     def reset(self) -> None: ...
 
 
+def other_models_keys(model: str) -> set[str]:
+    """The cfg keys only the other registered models read (a table may carry them: `--sensor MODEL` swaps
+    the model of a scenario's table, whose other keys are then ignored)."""
+    own = set(MODELS.load(model).MODEL_KEYS)
+    return {k for name in MODELS if name != model for k in MODELS.load(name).MODEL_KEYS} - own
+
+
 def build_uwb_sensor(cfg: dict[str, Any], rng: np.random.Generator | None = None) -> UwbSensor:
-    """The sensor described by ``cfg`` (``model`` defaults to "gaussian")."""
+    """The sensor described by ``cfg`` (``model`` defaults to "gaussian"); ValueError naming a bad key."""
     cfg = dict(cfg or {})
     model = cfg.get("model", "gaussian")
-    if model not in MODELS:
-        raise ValueError(f"sensor.model: unknown model {model!r} (known: {', '.join(MODELS)})")
-    module_name, cls_name = MODELS[model].split(":")
-    cls = getattr(importlib.import_module(module_name), cls_name)
-    return cls(cfg, rng if rng is not None else np.random.default_rng(0))
+    cls = MODELS.load(model)
+    foreign = other_models_keys(model)
+    sensor = cls.from_cfg({k: v for k, v in cfg.items() if k not in foreign}, rng if rng is not None else np.random.default_rng(0))
+    sensor.ignored_keys = sorted(k for k in cfg if k in foreign)
+    return sensor
 
 
-__all__ = ["MODELS", "UwbSensor", "build_uwb_sensor"]
+__all__ = ["MODELS", "UwbSensor", "build_uwb_sensor", "other_models_keys"]

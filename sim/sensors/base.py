@@ -3,7 +3,8 @@
 ``measure(t, block, antenna_pos_ned, body_q, target_pos_ned, tag_yaw_rad)`` returns one ranging block's
 ``UwbMeasurement`` (or None: a dropout, the block never printed). Always the slant (3-D) range from the
 antenna's position; the AoA in the antenna frame (0 ahead, + clockwise), read by a horizontal baseline as
-asin(cos(el) sin(az)) with the body's attitude. A model implements ``_range_m`` and ``_angle``.
+asin(cos(el) sin(az)) with the body's attitude. A model implements ``_read_model_cfg`` (its own keys,
+listed in ``MODEL_KEYS``), ``_range_m`` and ``_angle``.
 
 Common cfg keys (the scenario's [sensor] table): tag ("0x0001"), dropout_rate, block_error_rate (each a
 probability per block), antenna_yaw_offset_rad (antenna face vs body forward, + clockwise),
@@ -25,18 +26,16 @@ from typing import Any
 import numpy as np
 
 from schemas.uwb import UwbMeasurement
+from services.geometry import wrap_pi
 from sim.sensors.geometry import antenna_frame_xyz, azimuth_elevation, baseline_angle
-from sim.targets.base import CfgReader, wrap_pi
+from sim.targets.base import CfgReader
 
 DEG = math.pi / 180.0
 HALF_PI = math.pi / 2
 # keys of the [sensor] table that belong to the world (block pacing, mounting), not to the model
 WORLD_KEYS = ("tag_height_m", "rate_hz", "block_period_s", "antenna_height_m", "antenna_offset_m", "seed")
-# every model's own keys (gaussian, firmware, measured): a model ignores the others' keys
-OTHER_MODEL_KEYS = (
-    "range_sigma_m", "aoa_sigma_deg", "range_bias_m", "aoa_bias_deg", "channel", "pavrg", "pdoaoff_deg",
-    "pdoa_offset_deg", "pdoa_sigma_deg", "wrap_shift_deg", "distance_offset", "params_file", "range_noise_on",
-)
+AOA_GEOMETRIES = ("3d", "planar")
+DEFAULT_AOA_GEOMETRY = "3d"
 
 
 class Geometry:
@@ -54,9 +53,20 @@ class Geometry:
 
 
 class UwbSensorBase:
-    """Template of every model. Stateful (models may average), random through the caller's ``rng``."""
+    """Template of every model. Stateful (models may average), random through the caller's ``rng``.
+
+    A model sets ``model`` (its registry name), ``MODEL_KEYS`` (the cfg keys its ``_read_model_cfg`` reads:
+    checked at construction) and implements the hooks below. ``ignored_keys``: the other models' keys the
+    table held (set by ``build_uwb_sensor``, which drops them so that `--sensor MODEL` can swap the model).
+    """
 
     model = "base"
+    MODEL_KEYS: tuple[str, ...] = ()
+
+    @classmethod
+    def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "UwbSensorBase":
+        """The registry's constructor convention (as the targets'): the model of the [sensor] table ``cfg``."""
+        return cls(cfg, rng)
 
     def __init__(self, cfg: dict[str, Any], rng: np.random.Generator) -> None:
         r = CfgReader(self.model, cfg, table="sensor", kind_key="model")
@@ -67,7 +77,7 @@ class UwbSensorBase:
         self.antenna_yaw_offset_rad = r.float("antenna_yaw_offset_rad", 0.0)
         self.range_quantum_m = r.float("range_quantum_m", 0.01, min_value=0.0)
         self.max_range_m = r.float("max_range_m", 100.0, positive=True)
-        self.aoa_geometry = r.str("aoa_geometry", "3d", choices=("3d", "planar"))
+        self.aoa_geometry = r.str("aoa_geometry", DEFAULT_AOA_GEOMETRY, choices=AOA_GEOMETRIES)
         self.degraded_from_rad = r.float("degraded_from_deg", 75.0, min_value=0.0) * DEG
         self.degraded_sigma_gain = r.float("degraded_sigma_gain", 4.0, min_value=1.0)
         self.behind_sigma_rad = r.float("behind_sigma_deg", 30.0, min_value=0.0) * DEG
@@ -80,12 +90,13 @@ class UwbSensorBase:
         self.orientation_sigma_rad_per_rad = r.float("orientation_sigma_deg_per_rad", 0.0, min_value=0.0) * DEG
         self.tag_facing_offset_rad = r.float("tag_facing_offset_rad", math.pi)
         self.counts = {"blocks": 0, "dropouts": 0, "errors": 0, "ok": 0, "no_angle": 0, "bad_input": 0}
+        common = set(r.used)
         self._read_model_cfg(r)
+        read = r.used - common
+        if read != set(self.MODEL_KEYS):
+            raise TypeError(f"{type(self).__name__}.MODEL_KEYS {sorted(self.MODEL_KEYS)} differ from the keys it reads {sorted(read)}")
+        self.ignored_keys: list[str] = []
         r.used.update(WORLD_KEYS)
-        # keys of the other models are ignored (so `--sensor MODEL` can swap the model of a scenario's table);
-        # anything else is a typo and refused
-        self.ignored_keys = sorted(k for k in cfg if k in OTHER_MODEL_KEYS and k not in r.used)
-        r.used.update(OTHER_MODEL_KEYS)
         r.check_unknown()
 
     # --- model hooks ----------------------------------------------------------------------------------

@@ -75,6 +75,10 @@ def pdoa_to_aoa_rad(p_deg: float, k_deg: float) -> float:
 
 class FirmwareSensor(UwbSensorBase):
     model = "firmware"
+    MODEL_KEYS = (
+        "channel", "pavrg", "pdoaoff_deg", "pdoa_offset_deg", "wrap_shift_deg", "range_sigma_m", "range_bias_m",
+        "aoa_sigma_deg", "pdoa_sigma_deg",
+    )
     wrap = True  # apply the channel's wrap to each frame (the measured model takes the wrap's effects from data)
 
     def _read_model_cfg(self, r: CfgReader) -> None:

@@ -17,6 +17,7 @@ from sim.targets.base import CfgReader
 
 class GaussianSensor(UwbSensorBase):
     model = "gaussian"
+    MODEL_KEYS = ("range_sigma_m", "aoa_sigma_deg", "range_bias_m", "aoa_bias_deg", "range_noise_on")
 
     def _read_model_cfg(self, r: CfgReader) -> None:
         self.range_sigma_m = r.float("range_sigma_m", 0.02, min_value=0.0)

@@ -109,6 +109,7 @@ class _Table:
 
 class MeasuredSensor(FirmwareSensor):
     model = "measured"
+    MODEL_KEYS = ("channel", "params_file", "distance_offset", "pavrg", "pdoaoff_deg")
     # the wrap's effects (clamping, sign flips) are in the chaotic cells; with the kit's real PDoA-to-angle
     # table unknown, an ideal-table wrap would put them at the wrong angles (e.g. CH9 -45 deg is clean)
     wrap = False

@@ -12,6 +12,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from services.geometry import wrap_pi
+
 # below this planar speed (m/s) the target is "still" and keeps its previous heading
 STILL_SPEED_M_S = 1e-3
 
@@ -90,8 +92,28 @@ class CfgReader:
             raise ValueError(f"{self.table}: unknown key(s) for {self.kind!r}: {', '.join(unknown)}")
 
 
+def read_path_keys(r: CfgReader, *, still_s: float, tag_height_m: float, speed_m_s: float | None = None,
+                   heading: bool = True, accel: bool = True) -> dict[str, Any]:
+    """The cfg keys the path kinds share, as constructor keywords: start_x_m (2.3), start_y_m (0),
+    heading_deg (0, as heading_rad; ``heading``), still_s, speed_m_s (when a default is given), accel_m_s2
+    (0; ``accel``), tag_height_m; the defaults not given here are the kind's."""
+    kw: dict[str, Any] = {"start_x_m": r.float("start_x_m", 2.3), "start_y_m": r.float("start_y_m", 0.0)}
+    if heading:
+        kw["heading_rad"] = math.radians(r.float("heading_deg", 0.0))
+    kw["still_s"] = r.float("still_s", still_s, min_value=0.0)
+    if speed_m_s is not None:
+        kw["speed_m_s"] = r.float("speed_m_s", speed_m_s, positive=True)
+    if accel:
+        kw["accel_m_s2"] = r.float("accel_m_s2", 0.0, min_value=0.0)
+    kw["tag_height_m"] = r.float("tag_height_m", tag_height_m, min_value=0.0)
+    return kw
+
+
 class TargetBase:
-    """Template: subclasses set ``kind`` and implement ``planar``; the base turns it into a full pose."""
+    """Template: subclasses set ``kind`` and implement ``planar``; the base turns it into a full pose.
+
+    Built by ``from_cfg(cfg, rng)`` (the registry's convention, sim/targets/__init__.py): by default the
+    constructor called with ``cfg_kwargs(r, rng)``, every key checked; kinds that need more override it."""
 
     kind = "base"
     # common cfg: tag_height_m (tag above the ground, m), start_heading_rad (heading before the first motion)
@@ -102,6 +124,19 @@ class TargetBase:
             raise ValueError(f"target.tag_height_m: must be >= 0, got {tag_height_m}")
         self.tag_height_m = float(tag_height_m)
         self.start_heading_rad = float(start_heading_rad)
+
+    @classmethod
+    def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "TargetBase":
+        """The target of the scenario's [target] table ``cfg``; ValueError naming a bad or unknown key."""
+        r = CfgReader(cls.kind, cfg)
+        obj = cls(**cls.cfg_kwargs(r, rng))
+        r.check_unknown()
+        return obj
+
+    @classmethod
+    def cfg_kwargs(cls, r: CfgReader, rng: np.random.Generator) -> dict[str, Any]:
+        """The constructor's keywords read from the cfg (the kind's keys and their defaults)."""
+        raise NotImplementedError
 
     def planar(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """((north, east) m, (v_north, v_east) m/s) at ``t``."""
@@ -128,10 +163,3 @@ class TargetBase:
         pos, vel, yaw = self.pose(t)
         return tuple(pos.tolist()), tuple(vel.tolist()), float(yaw)
 
-
-def wrap_pi(a: float) -> float:
-    """Angle wrapped into (-pi, pi]."""
-    w = math.fmod(a + math.pi, 2.0 * math.pi)
-    if w <= 0:
-        w += 2.0 * math.pi
-    return w - math.pi

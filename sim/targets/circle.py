@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.targets.base import CfgReader, TargetBase
+from sim.targets.base import CfgReader, TargetBase, read_path_keys
 from sim.targets.path import Path, PathTarget, SpeedProfile
 
 
@@ -28,19 +28,10 @@ class CircleTarget(PathTarget, TargetBase):
         self.center = np.array([start_x_m, start_y_m]) + sign * radius_m * np.array([-math.sin(heading_rad), math.cos(heading_rad)])
 
     @classmethod
-    def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "CircleTarget":
-        r = CfgReader(cls.kind, cfg)
-        obj = cls(
-            start_x_m=r.float("start_x_m", 2.3),
-            start_y_m=r.float("start_y_m", 0.0),
-            heading_rad=math.radians(r.float("heading_deg", 0.0)),
+    def cfg_kwargs(cls, r: CfgReader, rng: np.random.Generator) -> dict[str, Any]:
+        return dict(
+            read_path_keys(r, still_s=5.0, speed_m_s=1.0, tag_height_m=1.0),
             radius_m=r.float("radius_m", 3.0, positive=True),
             laps=r.float("laps", 2.0, positive=True),
-            speed_m_s=r.float("speed_m_s", 1.0, positive=True),
-            still_s=r.float("still_s", 5.0, min_value=0.0),
             clockwise=r.bool("clockwise", True),
-            accel_m_s2=r.float("accel_m_s2", 0.0, min_value=0.0),
-            tag_height_m=r.float("tag_height_m", 1.0, min_value=0.0),
         )
-        r.check_unknown()
-        return obj

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.targets.base import CfgReader, TargetBase
+from sim.targets.base import CfgReader, TargetBase, read_path_keys
 from sim.targets.path import Path, PathTarget, SpeedProfile
 
 
@@ -29,18 +29,9 @@ class Figure8Target(PathTarget, TargetBase):
         self.profile = SpeedProfile(path.length_m, still_s, speed_m_s, accel_m_s2)
 
     @classmethod
-    def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "Figure8Target":
-        r = CfgReader(cls.kind, cfg)
-        obj = cls(
-            start_x_m=r.float("start_x_m", 2.3),
-            start_y_m=r.float("start_y_m", 0.0),
-            heading_rad=math.radians(r.float("heading_deg", 0.0)),
+    def cfg_kwargs(cls, r: CfgReader, rng: np.random.Generator) -> dict[str, Any]:
+        return dict(
+            read_path_keys(r, still_s=5.0, speed_m_s=1.0, tag_height_m=1.0),
             radius_m=r.float("radius_m", 2.5, positive=True),
             laps=r.int("laps", 2, min_value=1),
-            speed_m_s=r.float("speed_m_s", 1.0, positive=True),
-            still_s=r.float("still_s", 5.0, min_value=0.0),
-            accel_m_s2=r.float("accel_m_s2", 0.0, min_value=0.0),
-            tag_height_m=r.float("tag_height_m", 1.0, min_value=0.0),
         )
-        r.check_unknown()
-        return obj

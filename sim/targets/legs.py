@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.targets.base import CfgReader, TargetBase
+from sim.targets.base import CfgReader, TargetBase, read_path_keys
 
 DEFAULT_LEGS = [[180.0, 3.0, 1.0, 3.0]]
 
@@ -64,10 +64,9 @@ class LegsTarget(TargetBase):
         return self.start_heading_rad if i < 0 else self._legs[i][3]  # the leg's heading, driving and stopped
 
     @classmethod
-    def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "LegsTarget":
-        r = CfgReader(cls.kind, cfg)
+    def cfg_kwargs(cls, r: CfgReader, rng: np.random.Generator) -> dict[str, Any]:
         r.used.add("legs")
-        raw = cfg.get("legs", DEFAULT_LEGS)
+        raw = r.cfg.get("legs", DEFAULT_LEGS)
         if not isinstance(raw, list) or not raw:
             raise ValueError("target.legs: expected a non-empty list of [heading_deg, distance_m, speed_m_s, stop_s]")
         legs = []
@@ -79,13 +78,4 @@ class LegsTarget(TargetBase):
             if dist <= 0 or speed <= 0 or stop < 0:
                 raise ValueError(f"target.legs[{i}]: distance_m and speed_m_s must be > 0 and stop_s >= 0, got {leg!r}")
             legs.append(tuple(float(v) for v in leg))
-        obj = cls(
-            start_x_m=r.float("start_x_m", 2.3),
-            start_y_m=r.float("start_y_m", 0.0),
-            still_s=r.float("still_s", 20.0, min_value=0.0),
-            legs=legs,
-            heading_rad=math.radians(r.float("heading_deg", 0.0)),
-            tag_height_m=r.float("tag_height_m", 0.45, min_value=0.0),
-        )
-        r.check_unknown()
-        return obj
+        return dict(read_path_keys(r, still_s=20.0, tag_height_m=0.45, accel=False), legs=legs)

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.targets.base import CfgReader, TargetBase
+from sim.targets.base import CfgReader, TargetBase, read_path_keys
 from sim.targets.path import Path, PathTarget, SpeedProfile
 
 
@@ -47,19 +47,11 @@ class PaperTarget(PathTarget, TargetBase):
         self.profile = SpeedProfile(path.length_m, still_s, speed_m_s, accel_m_s2)
 
     @classmethod
-    def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "PaperTarget":
-        r = CfgReader(cls.kind, cfg)
-        obj = cls(
-            start_x_m=r.float("start_x_m", 2.3),
-            start_y_m=r.float("start_y_m", 0.0),
-            still_s=r.float("still_s", 28.0, min_value=0.0),
-            speed_m_s=r.float("speed_m_s", 5.0 / 3.6, positive=True),
+    def cfg_kwargs(cls, r: CfgReader, rng: np.random.Generator) -> dict[str, Any]:
+        return dict(
+            read_path_keys(r, still_s=28.0, speed_m_s=5.0 / 3.6, tag_height_m=0.0, heading=False),
             straight_m=r.float("straight_m", 30.0, min_value=0.0),
             radius_m=r.float("radius_m", 5.0, positive=True),
             half_circles=r.int("half_circles", 4),
             mirror_y=r.bool("mirror_y", False),
-            accel_m_s2=r.float("accel_m_s2", 0.0, min_value=0.0),
-            tag_height_m=r.float("tag_height_m", 0.0, min_value=0.0),
         )
-        r.check_unknown()
-        return obj

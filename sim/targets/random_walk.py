@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from sim.targets.base import CfgReader, wrap_pi
+from services.geometry import wrap_pi
+from sim.targets.base import CfgReader, read_path_keys
 from sim.targets.sampled import SampledTarget
 
 
@@ -55,9 +56,9 @@ class RandomWalkTarget(SampledTarget):
     @classmethod
     def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "RandomWalkTarget":
         r = CfgReader(cls.kind, cfg)
-        start = (r.float("start_x_m", 2.3), r.float("start_y_m", 0.0))
-        heading = math.radians(r.float("heading_deg", 0.0))
-        still = r.float("still_s", 5.0, min_value=0.0)
+        common = read_path_keys(r, still_s=5.0, tag_height_m=1.0, accel=False)
+        start = (common["start_x_m"], common["start_y_m"])
+        heading, still, tag_h = common["heading_rad"], common["still_s"], common["tag_height_m"]
         duration = r.float("duration_s", 600.0, positive=True)
         dt = r.float("dt_s", 0.1, positive=True)
         args = dict(
@@ -68,7 +69,6 @@ class RandomWalkTarget(SampledTarget):
             tau_s=r.float("tau_s", 3.0, positive=True),
             bound_radius_m=r.float("bound_radius_m", 10.0, positive=True),
         )
-        tag_h = r.float("tag_height_m", 1.0, min_value=0.0)
         r.check_unknown()
         t, xy = draw_walk(rng, start, heading, still, duration, dt, **args)
         obj = cls(t, xy, tag_h)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.targets.base import CfgReader, TargetBase
+from sim.targets.base import CfgReader, TargetBase, read_path_keys
 
 
 class StopAndGoTarget(TargetBase):
@@ -63,19 +63,11 @@ class StopAndGoTarget(TargetBase):
         return self.legs[i][3]  # the leg's heading, while driving and while stopped at its end
 
     @classmethod
-    def from_cfg(cls, cfg: dict[str, Any], rng: np.random.Generator) -> "StopAndGoTarget":
-        r = CfgReader(cls.kind, cfg)
-        obj = cls(
-            start_x_m=r.float("start_x_m", 2.3),
-            start_y_m=r.float("start_y_m", 0.0),
-            heading_rad=math.radians(r.float("heading_deg", 0.0)),
-            still_s=r.float("still_s", 5.0, min_value=0.0),
+    def cfg_kwargs(cls, r: CfgReader, rng: np.random.Generator) -> dict[str, Any]:
+        return dict(
+            read_path_keys(r, still_s=5.0, speed_m_s=1.0, tag_height_m=0.45, accel=False),
             legs=r.int("legs", 8, min_value=1),
             leg_m=r.float("leg_m", 4.0, positive=True),
-            speed_m_s=r.float("speed_m_s", 1.0, positive=True),
             stop_s=r.float("stop_s", 3.0, min_value=0.0),
             turn_rad=math.radians(r.float("turn_deg", 90.0)),
-            tag_height_m=r.float("tag_height_m", 0.45, min_value=0.0),
         )
-        r.check_unknown()
-        return obj
