@@ -63,7 +63,7 @@ def test_nullable_fields_carry_their_value_s_type_and_say_null():
     assert v["landed_state"]["type"] == "string" and "on_ground" in v["landed_state"]["enum"]
     e = json.loads(schema_for("uwbf.VehicleEvent/1"))["properties"]
     assert e["result"]["type"] == "string" and "accepted" in e["result"]["enum"]  # a nullable enumeration
-    f = json.loads(schema_for("uwbf.FollowerStatus/1"))["properties"]
+    f = json.loads(schema_for(FollowerStatus.schema_id()))["properties"]
     assert f["target_cov_m2"]["type"] == "array" and f["target_cov_m2"]["items"] == {"type": "number"}
 
 

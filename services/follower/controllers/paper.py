@@ -10,13 +10,33 @@ theta = alpha + psi                                                        (eq. 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from schemas.vehicle import VehicleState
 from services.follower.config import FollowerConfig
-from services.follower.controllers import load_calibration
+from services.follower.controllers import law_params, load_calibration
 from services.follower.controllers.base import ControlCommand, MountedMeasurement
 # eq. 3 and the angle wrap live in services.geometry; safety.py, inputs.py and tests import them from here still
 from services.geometry import antenna_height_above_tag_m, planar_range_m, wrap_pi
+
+
+@dataclass(frozen=True)
+class PaperParams:
+    """The paper law's parameters (the FollowerConfig fields of the same names); units in the names. The
+    mounting (antenna and tag heights, AoA sign, antenna yaw offset, calibration) is the config's."""
+
+    following_distance_m: float  # rho_w, the wanted planar range, m
+    flight_height_m: float  # z_w: z setpoint = -this, m
+    kp: float  # eq. 6, (m/s)/m
+    kd: float  # eq. 6, (m/s)/(m/s)
+    ki: float  # eq. 6, (m/s)/(m s)
+    nominal_dt_s: float  # the integral's dt on a first sample (no previous stamp), s
+    integral_latch_m: float | None  # the integral switches on the first time |d| <= this, m; None: always on
+    heading_every_n: int  # the AoA sets the bearing every n-th step (else theta = yaw)
+
+    @classmethod
+    def from_config(cls, config: FollowerConfig) -> PaperParams:
+        return law_params(cls, config)
 
 
 def pid_speed_m_s(kp: float, kd: float, ki: float, d_m: float, d_prev_m: float | None, integral_m: float, dt_s: float | None, integral_dt_s: float) -> float:
@@ -38,6 +58,7 @@ class PaperController:
 
     def __init__(self, config: FollowerConfig) -> None:
         self.config = config
+        self.params = PaperParams.from_config(config)
         self.calibration = load_calibration(config.calibration_file)
         self.reset()
 
@@ -56,7 +77,7 @@ class PaperController:
         self._d_prev: float | None = None
         self._stamp_prev: float | None = None
         self._integral_m = 0.0
-        self._integral_on = self.config.integral_latch_m is None
+        self._integral_on = self.params.integral_latch_m is None
         self._steps = 0
 
     def observe(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> None:
@@ -66,8 +87,8 @@ class PaperController:
         return None  # the paper's law acts on measurements only
 
     def on_measurement(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> ControlCommand | None:
-        c = self.config
-        z_cmd = -c.flight_height_m
+        c, p = self.config, self.params
+        z_cmd = -p.flight_height_m
         yaw = vehicle.yaw_rad
         range_m, aoa_rad = self._corrected(m)
         dh = antenna_height_above_tag_m(vehicle.z_m, c.antenna_height_m, c.tag_height_m)
@@ -78,16 +99,16 @@ class PaperController:
             # the tag is (nearly) below the antenna: no planar range; hold still, keep the heading
             status.update(planar_range_m=None, theta_rad=bearing, speed_cmd_m_s=0.0, integral_m_s=self._integral_m)
             return ControlCommand(vx_m_s=0.0, vy_m_s=0.0, z_m=z_cmd, yaw_rad=yaw, status=status)
-        d = rho - c.following_distance_m
+        d = rho - p.following_distance_m
         dt = None if self._stamp_prev is None else m.stamp - self._stamp_prev
         if dt is not None and dt <= 0.0:
             dt = None
-        if not self._integral_on and c.integral_latch_m is not None and abs(d) <= c.integral_latch_m:
+        if not self._integral_on and p.integral_latch_m is not None and abs(d) <= p.integral_latch_m:
             self._integral_on = True  # the real node: switched on once, kept on
         if self._integral_on:
             self._integral_m += d
-        v_s = pid_speed_m_s(c.kp, c.kd, c.ki, d, self._d_prev, self._integral_m, dt, dt if dt is not None else c.nominal_dt_s)
-        use_aoa = bearing is not None and self._steps % c.heading_every_n == 0
+        v_s = pid_speed_m_s(p.kp, p.kd, p.ki, d, self._d_prev, self._integral_m, dt, dt if dt is not None else p.nominal_dt_s)
+        use_aoa = bearing is not None and self._steps % p.heading_every_n == 0
         theta = bearing if use_aoa else wrap_pi(yaw)
         self._steps += 1
         self._d_prev = d

@@ -55,7 +55,7 @@ import numpy as np
 
 from schemas.vehicle import VehicleState
 from services.follower.config import FollowerConfig
-from services.follower.controllers import load_calibration
+from services.follower.controllers import law_params, load_calibration
 from services.follower.controllers.base import ControlCommand, MountedMeasurement
 from services.follower.filters import LowPass, ReversalDetector, ScalarIntegrator, SlewLimiter, VectorIntegrator
 from services.follower.tracker import TargetTracker, params_from_config
@@ -98,14 +98,7 @@ class UwbfParams:
 
     @classmethod
     def from_config(cls, config: FollowerConfig) -> UwbfParams:
-        vals = {}
-        for f in fields(cls):
-            v = getattr(config, f.name, None)
-            if f.default is MISSING:
-                vals[f.name] = v
-            else:
-                vals[f.name] = float(f.default if v is None else v)
-        return cls(**vals)
+        return law_params(cls, config)
 
 
 # the defaults of the law's own constants, by name (`uwbf tune` starts a null config field from these)
