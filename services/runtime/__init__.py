@@ -17,7 +17,7 @@ A service is a thin shell::
 
 from services.runtime.bus import Bus, Latest, Publisher, Queue
 from services.runtime.clock import Clock, SimClockFollower, WallClock
-from services.runtime.config import CommonSettings, SettingsError, load_settings
+from services.runtime.config import CommonSettings, FieldValueError, SettingsError, load_settings
 from services.runtime.logs import RateLimitedLog, get_logger
 from services.runtime.service import AlreadyRunning, ServiceContext, run_service
 from services.runtime.session import open_session, zenoh_config
@@ -27,6 +27,7 @@ __all__ = [
     "Bus",
     "Clock",
     "CommonSettings",
+    "FieldValueError",
     "Latest",
     "Publisher",
     "Queue",

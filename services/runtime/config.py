@@ -30,6 +30,30 @@ class SettingsError(Exception):
     """A setting that is missing, malformed or out of range; the message names the setting."""
 
 
+class FieldValueError(ValueError):
+    """A bad value of one field, raised by a settings (or config) Struct's ``__post_init__``:
+    ``raise FieldValueError("aoa_sign", "must be +1 or -1")``. msgspec turns it into its ValidationError with this
+    as the cause; ``field_error`` reads the field back from it."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+        self.message = message
+
+
+def field_error(exc: Exception) -> tuple[str | None, str]:
+    """(the field, the message) of a failed msgspec conversion: a FieldValueError's own, else the top-level field of
+    msgspec's "... - at `$.field[0]`"; (None, the text) when the error names no field."""
+    cause = exc.__cause__ if isinstance(exc.__cause__, FieldValueError) else exc
+    if isinstance(cause, FieldValueError):
+        return cause.field, cause.message
+    text = str(exc)
+    if " - at `$." in text:
+        msg, _, where = text.rpartition(" - at `$.")
+        return re.split(r"[.\[`]", where, maxsplit=1)[0], msg
+    return None, text
+
+
 class CommonSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     """Settings every service and tool has."""
 
@@ -48,11 +72,11 @@ class CommonSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
         try:
             validate_name(self.vehicle)
         except ValueError as exc:
-            raise ValueError(f"{exc} - at `$.vehicle`") from None
+            raise FieldValueError("vehicle", str(exc)) from None
         for name in ("connect", "listen"):
             for ep in getattr(self, name):
                 if not _ENDPOINT.match(ep):
-                    raise ValueError(f"{ep!r} is not a Zenoh endpoint (PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447) - at `$.{name}`")
+                    raise FieldValueError(name, f"{ep!r} is not a Zenoh endpoint (PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447)")
 
 
 def _field_infos(cls: type) -> list[msgspec.inspect.Field]:
@@ -126,18 +150,15 @@ def _choices(cls: type | None, name: str) -> list[str] | None:
 
 
 def _describe(exc: Exception, cls: type | None = None) -> str:
-    text = str(exc)
-    # msgspec says "... - at `$.field`" (or `$.field[0]`): name the setting first
-    if " - at `$." in text:
-        msg, _, where = text.rpartition(" - at `$.")
-        field = where.rstrip("`").split("[")[0].split(".")[0]
+    field, msg = field_error(exc)
+    if field is not None:  # name the setting first
         choices = _choices(cls, field)
         if choices and msg.startswith("Invalid enum value"):
             msg += f": choose one of {', '.join(choices)}"
         return f"setting `{field}` ({_flag(field)} / UWBF_{field.upper()}): {msg}"
-    if "Object contains unknown field" in text:
-        return f"unknown setting: {text}"
-    return text
+    if "Object contains unknown field" in msg:
+        return f"unknown setting: {msg}"
+    return msg
 
 
 def _closest(word: str, choices) -> str:

@@ -8,7 +8,7 @@ import pytest
 from schemas import UwbMeasurement
 from schemas.codec import encode, encoding_for
 from services.runtime import CommonSettings, SettingsError, SimClockFollower
-from services.runtime.config import resolve_settings
+from services.runtime.config import FieldValueError, field_error, resolve_settings
 from services.runtime.logs import RateLimitedLog
 from tests.conftest import wait_for
 
@@ -170,3 +170,22 @@ def test_health_says_whether_the_service_has_a_clock(procs, router, zsession):
         return h is not None and h["clock_ready"]
 
     wait_for(ready, 30, interval_s=0.1, what="clock_ready after a clock sample")
+
+
+class Ranged(CommonSettings, kw_only=True):
+    low_m: float = 1.0
+    high_m: float = 2.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.high_m <= self.low_m:
+            raise FieldValueError("high_m", "must be above low_m")
+
+
+def test_a_field_error_of_a_settings_struct_names_its_setting_without_text_parsing():
+    with pytest.raises(SettingsError) as err:
+        resolve_settings(Ranged, "svc", _ns(high_m="0.5"), environ={})
+    assert str(err.value) == "setting `high_m` (--high-m / UWBF_HIGH_M): must be above low_m"
+    with pytest.raises(SettingsError, match=r"^setting `connect` \(--connect / UWBF_CONNECT\): 'nope' is not a Zenoh endpoint"):
+        resolve_settings(Ranged, "svc", _ns(connect=["nope"]), environ={})
+    assert field_error(ValueError("no field named")) == (None, "no field named")
