@@ -8,7 +8,7 @@ from services.commands import CommandTable, module_available
 
 BENCHES = CommandTable("benchmark", {
     "bus": ("services.tools.bench_bus:main", "UWB measurement round trip between two processes against plain zenoh-python, and throughput"),
-    "parser": ("services.uwb_driver.bench:main", "UWB parser lines/s and line-end-to-Zenoh latency"),
+    "parser": ("sim.devices.bench_uwb:main", "UWB parser lines/s and line-end-to-Zenoh latency"),
     "gateway": ("services.px4_gateway.bench:main", "setpoint on Zenoh to MAVLink message latency"),
     "follower": ("services.follower.bench:main", "follower core step cost and UWB-to-setpoint latency over Zenoh"),
     "viewer": ("services.viewer.bench:main", "viewer logging cost per sample into a .rrd"),
