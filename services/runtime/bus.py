@@ -183,10 +183,6 @@ class Bus:
             return topic_or_key
         return self.keys.topic(topic_or_key)
 
-    @staticmethod
-    def _type_of(key: str, msg_type: type | None) -> type[Message] | None:  # until sim/world_service uses block=True
-        return msg_type if msg_type is not None else type_for_key(key)
-
     # --- publishing -------------------------------------------------------------------------------------
     def publisher(self, topic_or_key: str, msg_type: type[M] | None = None, *, block: bool | None = None) -> Publisher[M]:
         """A publisher on a topic of this vehicle or a full key; the type defaults to the key's
