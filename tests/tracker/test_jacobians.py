@@ -80,14 +80,20 @@ def _warm_tracker(params: TrackerParams) -> TargetTracker:
     return trk
 
 
+# every measurement model: angle geometry x moving average (none / a window) x the height-walk term of the range
+MODELS = [
+    TrackerParams(average_n=n, aoa_geometry=geometry, height_sigma_m=hs)
+    for geometry in ("array", "planar")
+    for n in (1, 4)
+    for hs in (0.0, 0.3)
+] + [
+    TrackerParams(average_n=10, aoa_geometry="array"),  # the device (PAVRG 10)
+    TrackerParams(average_n=1, aoa_geometry="planar", imm_high_factor=30.0),  # the IMM does not change the rows
+]
+
+
 @pytest.mark.parametrize(
-    "params",
-    [
-        TrackerParams(average_n=10, aoa_geometry="array"),
-        TrackerParams(average_n=4, aoa_geometry="planar", height_sigma_m=0.3),
-        TrackerParams(average_n=1, aoa_geometry="planar", imm_high_factor=30.0),
-    ],
-    ids=["array-n10", "planar-n4-height-sigma", "planar-n1-imm"],
+    "params", MODELS, ids=[f"{m.aoa_geometry}-n{m.average_n}-hs{m.height_sigma_m}-imm{m.imm_high_factor}" for m in MODELS]
 )
 def test_measurement_jacobians_match_finite_differences(params: TrackerParams) -> None:
     """h_range and h_aoa (the whole augmented row: current and past positions, per-frame noises) against
@@ -116,6 +122,19 @@ def test_measurement_jacobians_match_finite_differences(params: TrackerParams) -
     assert np.count_nonzero(h_r) == 2
     assert np.allclose(h_a[trk._iw : trk._iw + n], 1.0 / n)
     assert math.isfinite(r0) and math.isfinite(a0)
+
+
+@pytest.mark.parametrize("geometry", ["array", "planar"])
+def test_a_first_sample_initializes_where_the_measurement_model_reproduces_it(geometry: str) -> None:
+    """The start is the measurement model's inverse (level poses, no height walk): the initial state's predicted
+    range and angle are the sample's."""
+    for pos, yaw, _roll, _pitch in POSES:
+        for rng_m, aoa in ((4.0, 0.2), (5.5, -0.7), (3.3, 0.0)):  # all longer than the height difference
+            trk = TargetTracker(TrackerParams(aoa_geometry=geometry, average_n=1))
+            assert trk.update(1.0, rng_m, aoa, pos, yaw).kind == "init"
+            frame = trk._frames[0]
+            assert trk._h_range(frame)[0] == pytest.approx(rng_m, abs=1e-9)
+            assert trk._h_aoa()[0] == pytest.approx(aoa, abs=1e-9), (geometry, pos, yaw, rng_m, aoa)
 
 
 def _dq_matrix(dq: tuple[float, float, float]) -> np.ndarray:
