@@ -86,7 +86,7 @@ def _topic_key(topic: str) -> property:
 
 @dataclass(frozen=True)
 class VehicleKeys:
-    """All keys of one vehicle, as attributes (``keys.uwb_measurement`` ...)."""
+    """All keys of one vehicle: ``keys.topic("uwb/measurement")``, or as attributes (``keys.uwb_measurement``)."""
 
     vehicle: str
 
@@ -103,16 +103,11 @@ class VehicleKeys:
     def health(self, service: str) -> str:
         return health_key(self.vehicle, service)
 
-    uwb_measurement = _topic_key("uwb/measurement")
-    vehicle_state = _topic_key("vehicle/state")
-    vehicle_setpoint = _topic_key("vehicle/setpoint")
-    vehicle_command = _topic_key("vehicle/command")
-    vehicle_event = _topic_key("vehicle/event")
-    vehicle_vision = _topic_key("vehicle/vision")
-    truth_vehicle = _topic_key("truth/vehicle")
-    truth_target = _topic_key("truth/target")
-    follower_status = _topic_key("follower/status")
-    follower_control = _topic_key("follower/control")
+
+# one attribute per topic: keys.uwb_measurement, keys.vehicle_state, ... (the topic with "_" for "/")
+for _topic in TOPIC_TYPES:
+    setattr(VehicleKeys, _topic.replace("/", "_"), _topic_key(_topic))
+del _topic
 
 
 @dataclass(frozen=True)

@@ -50,21 +50,14 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def _entry(command: str):
-    def entry() -> int:
-        return run(command, sys.argv[1:])
+def __getattr__(name: str):
+    """``<command>_main``: the entry point of an installed ``uwbf-<command>`` script (pyproject.toml), e.g.
+    ``router_main`` runs ``uwbf router`` with the script's arguments."""
+    command = name.removesuffix("_main").replace("_", "-")
+    if name.endswith("_main") and command in COMMANDS:
+        return lambda: run(command, sys.argv[1:])
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-    return entry
-
-
-router_main = _entry("router")
-follower_main = _entry("follower")
-sim_world_main = _entry("sim-world")
-uwb_driver_main = _entry("uwb-driver")
-px4_gateway_main = _entry("px4-gateway")
-mocap_bridge_main = _entry("mocap-bridge")
-viewer_main = _entry("viewer")
-record_main = _entry("record")
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -35,6 +35,14 @@ _UNKNOWN = object()  # a key whose type has not been looked up yet
 MAX_SAMPLE_BYTES = 16384
 
 
+def undeclare_quietly(handle) -> None:
+    """Undeclares a Zenoh subscriber, publisher, queryable or token; one already gone (its session closed) is fine."""
+    try:
+        handle.undeclare()
+    except Exception:
+        pass
+
+
 @dataclass
 class Received(Generic[M]):
     msg: M
@@ -94,10 +102,7 @@ class Publisher(Generic[M]):
         self._bus.stats.published[self.key] += 1
 
     def undeclare(self) -> None:
-        try:
-            self._pub.undeclare()
-        except Exception:
-            pass
+        undeclare_quietly(self._pub)
 
 
 class Latest(Generic[M]):
@@ -252,12 +257,9 @@ class Bus:
         return q
 
     def close(self) -> None:
-        for s in self._subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        """Undeclares every subscriber and publisher of this bus (the session stays open)."""
+        handles = [*self._subs, *(p._pub for p in self._pubs)]
         self._subs.clear()
-        for p in self._pubs:
-            p.undeclare()
         self._pubs.clear()
+        for h in handles:
+            undeclare_quietly(h)

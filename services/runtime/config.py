@@ -79,6 +79,17 @@ class CommonSettings(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
                     raise FieldValueError(name, f"{ep!r} is not a Zenoh endpoint (PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447)")
 
 
+def read_toml(path: str | os.PathLike, what: str) -> dict:
+    """The document of a TOML file; ValueError "cannot read <what>: <why>" or "<what> is not valid TOML: ..."."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as exc:
+        raise ValueError(f"cannot read {what}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{what} is not valid TOML: {exc}") from None
+
+
 def _field_infos(cls: type) -> list[msgspec.inspect.Field]:
     info = msgspec.inspect.type_info(cls)
     return list(info.fields)
@@ -213,12 +224,9 @@ def resolve_settings(cls: type, service: str, namespace: argparse.Namespace | No
     toml_values: dict[str, Any] = {}
     if toml_path:
         try:
-            with open(toml_path, "rb") as fh:
-                doc = tomllib.load(fh)
-        except OSError as exc:
-            raise SettingsError(f"setting `settings`: cannot read {toml_path}: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise SettingsError(f"setting `settings`: {toml_path} is not valid TOML: {exc}") from None
+            doc = read_toml(toml_path, toml_path)
+        except ValueError as exc:
+            raise SettingsError(f"setting `settings`: {exc}") from None
         check_settings_file(doc, toml_path, names, service)
         section = doc.get(service, {})
         toml_values = {k: v for k, v in doc.items() if not isinstance(v, dict) and k in names}

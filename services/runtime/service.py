@@ -19,7 +19,7 @@ import zenoh
 
 from schemas.keys import SIM_CLOCK, VehicleKeys, alive_key, health_key
 from schemas.sim import SimClock
-from services.runtime.bus import Bus
+from services.runtime.bus import Bus, undeclare_quietly
 from services.runtime.clock import Clock, SimClockFollower, WallClock
 from services.runtime.config import CommonSettings, SettingsError
 from services.runtime.logs import get_logger, setup_logging
@@ -142,16 +142,10 @@ def run_service(name: str, settings: CommonSettings, body: Callable[[ServiceCont
                 stop.set()
                 if isinstance(clock, SimClockFollower):
                     clock.wake()
-                try:
-                    queryable.undeclare()
-                except Exception:
-                    pass
+                undeclare_quietly(queryable)
                 bus.close()
                 if token is not None:
-                    try:
-                        token.undeclare()
-                    except Exception:
-                        pass
+                    undeclare_quietly(token)
             log.info("stopped")
             return 0
         finally:

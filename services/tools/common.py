@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import signal
 import sys
@@ -11,7 +12,7 @@ from typing import Iterator
 
 import zenoh
 
-from services.runtime.config import CommonSettings, SettingsError
+from services.runtime.config import CommonSettings, SettingsError, load_settings
 from services.runtime.logs import get_logger, setup_logging
 from services.runtime.session import open_session_retrying
 
@@ -62,6 +63,16 @@ def check_keyexpr(text: str, name: str) -> None:
     if err is not None:
         print(f"uwbf {name}: {err}", file=sys.stderr)
         raise SystemExit(2)
+
+
+def keyexpr_tool_settings(name: str, description: str, cls: type, argv: list[str] | None):
+    """(settings, key expression) of a tool that takes an optional KEYEXPR (default ``uwbf/**``) and the
+    settings of ``cls``; a bad key expression exits with status 2 and a one-line message."""
+    parser = argparse.ArgumentParser(prog=f"uwbf {name}", description=description)
+    parser.add_argument("keyexpr", nargs="?", default="uwbf/**", help="key expression (default uwbf/**)")
+    settings, ns = load_settings(cls, name, argv, parser)
+    check_keyexpr(ns.keyexpr, name)
+    return settings, ns.keyexpr
 
 
 def write_line(text: str) -> None:

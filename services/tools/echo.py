@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import queue
 import sys
@@ -12,8 +11,8 @@ import msgspec
 import zenoh
 
 from schemas.codec import DecodeError, decode
-from services.runtime.config import CommonSettings, load_settings
-from services.tools.common import check_keyexpr, tool_session, write_line
+from services.runtime.config import CommonSettings
+from services.tools.common import keyexpr_tool_settings, tool_session, write_line
 
 
 class EchoSettings(CommonSettings, kw_only=True):
@@ -21,10 +20,7 @@ class EchoSettings(CommonSettings, kw_only=True):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="uwbf echo", description="print decoded samples, one JSON line each")
-    parser.add_argument("keyexpr", nargs="?", default="uwbf/**", help="key expression (default uwbf/**)")
-    settings, ns = load_settings(EchoSettings, "echo", argv, parser)
-    check_keyexpr(ns.keyexpr, "echo")
+    settings, keyexpr = keyexpr_tool_settings("echo", "print decoded samples, one JSON line each", EchoSettings, argv)
     samples: queue.Queue = queue.Queue(maxsize=10000)
     invalid = 0
     with tool_session(settings, "echo") as (session, stop):
@@ -37,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
             except queue.Full:
                 pass
 
-        sub = session.declare_subscriber(ns.keyexpr, on_sample)
+        sub = session.declare_subscriber(keyexpr, on_sample)
         shown = 0
         while not stop.is_set() and (settings.count == 0 or shown < settings.count):
             try:

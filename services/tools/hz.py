@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import collections
 import json
 import threading
@@ -12,8 +11,8 @@ from typing import Annotated
 import msgspec
 import zenoh
 
-from services.runtime.config import CommonSettings, load_settings
-from services.tools.common import check_keyexpr, tool_session, write_line
+from services.runtime.config import CommonSettings
+from services.tools.common import keyexpr_tool_settings, tool_session, write_line
 
 
 class HzSettings(CommonSettings, kw_only=True):
@@ -22,10 +21,7 @@ class HzSettings(CommonSettings, kw_only=True):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="uwbf hz", description="print sample rates per key")
-    parser.add_argument("keyexpr", nargs="?", default="uwbf/**", help="key expression (default uwbf/**)")
-    settings, ns = load_settings(HzSettings, "hz", argv, parser)
-    check_keyexpr(ns.keyexpr, "hz")
+    settings, keyexpr = keyexpr_tool_settings("hz", "print sample rates per key", HzSettings, argv)
     counts: collections.Counter = collections.Counter()
     lock = threading.Lock()
     with tool_session(settings, "hz") as (session, stop):
@@ -34,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
             with lock:
                 counts[str(sample.key_expr)] += 1
 
-        sub = session.declare_subscriber(ns.keyexpr, on_sample)
+        sub = session.declare_subscriber(keyexpr, on_sample)
         reports = 0
         t0 = time.monotonic()
         while not stop.wait(settings.window):

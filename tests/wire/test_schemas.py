@@ -109,3 +109,15 @@ def test_every_message_has_a_json_schema_with_described_fields():
 def test_generated_wire_reference_is_up_to_date():
     committed = (REPO / "docs" / "wire-format.md").read_text(encoding="utf-8")
     assert committed == wire_reference_markdown(), "run: uwbf schema --markdown > docs/wire-format.md"
+
+
+def test_vehicle_keys_have_an_attribute_per_topic_and_the_service_keys():
+    from schemas.keys import ALL_ALIVE, ALL_HEALTH, TOPIC_TYPES, health_key
+
+    keys = VehicleKeys("uav3")
+    for topic in TOPIC_TYPES:
+        assert getattr(keys, topic.replace("/", "_")) == f"uwbf/uav3/{topic}"
+    assert keys.health("follower") == "uwbf/uav3/health/follower" and keys.alive("follower") == "uwbf/uav3/alive/follower"
+    assert health_key("*", "*") == ALL_HEALTH and ALL_ALIVE == "uwbf/*/alive/*"
+    with pytest.raises(ValueError):
+        health_key("uav1", "Bad Name")
