@@ -22,6 +22,7 @@ import math
 import os
 import re
 import select
+import sys
 import threading
 import time
 import tty
@@ -132,8 +133,13 @@ class QorvoEmulator:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
-        os.symlink(name, tmp)
-        os.replace(tmp, self.link_path)
+        try:
+            os.symlink(name, tmp)
+            os.replace(tmp, self.link_path)
+        except OSError:
+            os.close(master)
+            os.close(slave)
+            raise
         with self._lock:
             self._master, self._slave = master, slave
             self.plugged = True
@@ -444,7 +450,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--generation", choices=["1.0", "1.1"], default="1.0")
     ap.add_argument("--rate", type=float, default=10.0, help="blocks per second")
     args = ap.parse_args(argv)
-    emu = QorvoEmulator(args.link, args.generation).start()
+    if not args.rate > 0:
+        ap.error("--rate must be positive")
+    try:
+        emu = QorvoEmulator(args.link, args.generation).start()
+    except OSError as exc:
+        print(f"python -m sim.devices.qorvo: cannot create the link {args.link}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     print(f"Qorvo {args.generation} emulator on {args.link}", flush=True)
     block = 0
     try:

@@ -106,3 +106,10 @@ def test_unplug_fails_reads_and_replug_keeps_the_path(link):
             assert talk(ser2, "STOP") == ["ok"]
         assert os.readlink(link) != first or os.path.exists(os.readlink(link))
     assert not os.path.exists(link)  # close removes the link
+
+
+def test_standalone_emulator_refuses_a_link_it_cannot_create(tmp_path, capsys):
+    from sim.devices.qorvo import main
+
+    assert main(["--link", str(tmp_path / "missing" / "ttyUWB")]) == 2
+    assert "cannot create the link" in capsys.readouterr().err
