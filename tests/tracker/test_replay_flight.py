@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from conftest import DATASETS, REPO, uwbf_cmd
+from sim.evaluate import flight as fl
 from sim.evaluate import flight_fit as ff
 from sim.evaluate import replay_flight as rf
 
@@ -86,13 +87,13 @@ def test_other_flight_bias_model_reduces_the_error_vs_no_calibration(flights, se
 def test_selection_never_sees_the_reported_flight(flights, monkeypatch):
     seen = set()
     for fn in ("run_tracker", "true_measurements", "stale_rows", "setup_geometry"):
-        orig = getattr(rf, fn)
+        orig = getattr(fl, fn)
 
         def spy(f, *a, _orig=orig, **k):
             seen.add(f.name)
             return _orig(f, *a, **k)
 
-        monkeypatch.setattr(rf, fn, spy)
+        monkeypatch.setattr(fl, fn, spy)
     ff.select_flight_calibration(flights[B.name], candidates=ff.CANDIDATES[:2])
     assert seen == {B.name}
 
