@@ -18,9 +18,10 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from services.geometry import wrap_pi_array
 from sim.evaluate.separation import SEPARATION_SUMMARY_KEYS, guard_at, guard_time_s, separation_metrics
 from sim.evaluate.settled import SETTLED_SUMMARY_KEYS, settled_metrics
-from sim.evaluate.traces import Traces, wrap_pi
+from sim.evaluate.traces import Traces
 
 AOA_BAND_RAD = math.radians(15.0)
 
@@ -93,7 +94,7 @@ def _to_heading(v_ne: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
 
 def _interp_angle(t_query: np.ndarray, t: np.ndarray, ang: np.ndarray) -> np.ndarray:
     un = np.unwrap(ang) if len(ang) else ang
-    return wrap_pi(_interp(t_query, t, un)[:, 0])
+    return wrap_pi_array(_interp(t_query, t, un)[:, 0])
 
 
 def _rms(x: np.ndarray) -> float | None:
@@ -215,7 +216,7 @@ def compute_metrics(tr: Traces, spec: MetricSpec) -> dict[str, Any]:
         m["range_err_rms_m"] = _rms(rerr)
         m["range_err_max_m"] = _max_abs(rerr)
         m["range_err_mean_m"] = float(np.mean(rerr)) if len(rerr) else None
-        aoa = wrap_pi(np.arctan2(d[:, 1], d[:, 0]) - yaw)
+        aoa = wrap_pi_array(np.arctan2(d[:, 1], d[:, 0]) - yaw)
         within = np.abs(aoa) <= AOA_BAND_RAD
         m["aoa_within_15deg_frac"] = float(np.mean(within)) if len(within) else None
         keep = np.ones(len(tv), bool)

@@ -2,62 +2,100 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from sim.evaluate.figures import FIGURES
 from sim.evaluate.separation import render_section
 
-# (metric, label, paper's figure, our pass criterion: (op, value) or None)
-PAPER_SIM = [
-    ("loc_err_max_x_m", "max abs(x) target localization error (m)", "never above 0.3 (Fig. 23a)", ("<", 0.3)),
-    ("loc_err_max_y_m", "max abs(y) target localization error (m)", "never above 0.3 (Fig. 23b)", ("<", 0.3)),
-    ("loc_err_rms_m", "2-D RMS localization error (m)", "low, about 0 mean on the straight", None),
-    ("rel_err_rms_m", "drone-relative position error RMS (m)", "-", None),
-    ("range_err_mean_m", "mean planar range error (m)", "on average at the wanted 1.5 m (Fig. 20)", None),
-    ("range_err_rms_m", "planar range error RMS (m)", "peaks at the start and at the turn", None),
-    ("range_err_max_m", "max abs(planar range error) (m)", "peaks at the start and at the turn", None),
-    ("aoa_within_15deg_frac", "share of time true AoA within +-15 deg", "almost always (Fig. 19)", None),
-    ("aoa_within_15deg_frac_outside_turn", "same, outside the sharp turn", "always except at the sharp turn", (">", 0.95)),
-    ("height_err_rms_m", "height error RMS (m)", "well held (Fig. 21)", ("<", 0.1)),
-    ("min_separation_m", "minimum planar separation (m)", "-", (">", 0.7)),
-    ("settling_time_s", "settling time after follow starts (s)", "-", None),
-    ("hover_events", "hover events while following", "none", ("==", 0)),
-    ("land_events", "land events while following", "none", ("==", 0)),
-]
-PAPER_REAL = [
-    ("loc_err_max_x_m", "max abs(x) target localization error (m)", "within 0.4 (Fig. 30); raw logs: 0.40", None),
-    ("loc_err_max_y_m", "max abs(y) target localization error (m)", "within 0.4 (Fig. 30); raw logs: 0.87", None),
-    ("loc_err_rms_m", "2-D RMS localization error (m)", "raw logs: 0.28", None),
-    ("rel_err_rms_m", "drone-relative position error RMS (m)", "-", None),
-    ("range_err_mean_m", "mean planar range error (m)", "biased (Fig. 27)", None),
-    ("range_err_rms_m", "planar range error RMS (m)", "-", None),
-    ("range_err_max_m", "max abs(planar range error) (m)", "-", None),
-    ("aoa_within_15deg_frac", "share of time true AoA within +-15 deg", "-", None),
-    ("height_err_rms_m", "height error RMS (m)", "similar to the simulation (Fig. 28)", None),
-    ("min_separation_m", "minimum planar separation (m)", "-", (">", 0.5)),
-    ("hover_events", "hover events while following", "-", None),
-    ("land_events", "land events while following", "none", ("==", 0)),
-]
-PAPER_HIGH_NOISE = [
-    ("loc_err_max_x_m", "max abs(x) target localization error (m)", "-", None),
-    ("loc_err_max_y_m", "max abs(y) target localization error (m)", "-", None),
-    ("loc_err_rms_m", "2-D RMS localization error (m)", "-", None),
-    ("range_err_rms_m", "planar range error RMS (m)", "-", None),
-    ("range_err_max_m", "max abs(planar range error) (m)", "-", None),
-    ("aoa_within_15deg_frac", "share of time true AoA within +-15 deg", "-", None),
-    ("height_err_rms_m", "height error RMS (m)", "-", None),
-    ("min_separation_m", "minimum planar separation (m)", "-", (">", 0.5)),
-    ("land_events", "land events while following", "still follows, roughly (Fig. 24)", ("==", 0)),
-]
+# the summary table's label of each metric
+LABELS = {
+    "loc_err_max_x_m": "max abs(x) target localization error (m)",
+    "loc_err_max_y_m": "max abs(y) target localization error (m)",
+    "loc_err_rms_m": "2-D RMS localization error (m)",
+    "rel_err_rms_m": "drone-relative position error RMS (m)",
+    "range_err_mean_m": "mean planar range error (m)",
+    "range_err_rms_m": "planar range error RMS (m)",
+    "range_err_max_m": "max abs(planar range error) (m)",
+    "aoa_within_15deg_frac": "share of time true AoA within +-15 deg",
+    "aoa_within_15deg_frac_outside_turn": "same, outside the sharp turn",
+    "height_err_rms_m": "height error RMS (m)",
+    "min_separation_m": "minimum planar separation (m)",
+    "settling_time_s": "settling time after follow starts (s)",
+    "hover_events": "hover events while following",
+    "land_events": "land events while following",
+}
 
 
-def reference_rows(scenario_name: str) -> list:
+@dataclass(frozen=True)
+class Reference:
+    """One scenario family's summary table: its metrics in order, the paper's words on some ("-" for the
+    others) and our pass criteria, (op, value), on some."""
+
+    metrics: tuple[str, ...]
+    paper: dict[str, str]
+    checks: dict[str, tuple[str, float]]
+
+    def rows(self) -> list[tuple[str, str, str, tuple[str, float] | None]]:
+        """(metric, label, paper's words, criterion or None) per row."""
+        return [(m, LABELS[m], self.paper.get(m, "-"), self.checks.get(m)) for m in self.metrics]
+
+
+PAPER_SIM = Reference(
+    metrics=tuple(LABELS),
+    paper={
+        "loc_err_max_x_m": "never above 0.3 (Fig. 23a)",
+        "loc_err_max_y_m": "never above 0.3 (Fig. 23b)",
+        "loc_err_rms_m": "low, about 0 mean on the straight",
+        "range_err_mean_m": "on average at the wanted 1.5 m (Fig. 20)",
+        "range_err_rms_m": "peaks at the start and at the turn",
+        "range_err_max_m": "peaks at the start and at the turn",
+        "aoa_within_15deg_frac": "almost always (Fig. 19)",
+        "aoa_within_15deg_frac_outside_turn": "always except at the sharp turn",
+        "height_err_rms_m": "well held (Fig. 21)",
+        "hover_events": "none",
+        "land_events": "none",
+    },
+    checks={
+        "loc_err_max_x_m": ("<", 0.3),
+        "loc_err_max_y_m": ("<", 0.3),
+        "aoa_within_15deg_frac_outside_turn": (">", 0.95),
+        "height_err_rms_m": ("<", 0.1),
+        "min_separation_m": (">", 0.7),
+        "hover_events": ("==", 0),
+        "land_events": ("==", 0),
+    },
+)
+PAPER_REAL = Reference(
+    metrics=tuple(m for m in LABELS if m not in ("aoa_within_15deg_frac_outside_turn", "settling_time_s")),
+    paper={
+        "loc_err_max_x_m": "within 0.4 (Fig. 30); raw logs: 0.40",
+        "loc_err_max_y_m": "within 0.4 (Fig. 30); raw logs: 0.87",
+        "loc_err_rms_m": "raw logs: 0.28",
+        "range_err_mean_m": "biased (Fig. 27)",
+        "height_err_rms_m": "similar to the simulation (Fig. 28)",
+        "land_events": "none",
+    },
+    checks={"min_separation_m": (">", 0.5), "land_events": ("==", 0)},
+)
+PAPER_HIGH_NOISE = Reference(
+    metrics=(
+        "loc_err_max_x_m", "loc_err_max_y_m", "loc_err_rms_m", "range_err_rms_m", "range_err_max_m",
+        "aoa_within_15deg_frac", "height_err_rms_m", "min_separation_m", "land_events",
+    ),
+    paper={"land_events": "still follows, roughly (Fig. 24)"},
+    checks={"min_separation_m": (">", 0.5), "land_events": ("==", 0)},
+)
+
+
+def reference_rows(scenario_name: str) -> list[tuple[str, str, str, tuple[str, float] | None]]:
+    """The summary table's rows for a scenario (by its name: paper-real*, *high-noise*, else the simulation)."""
     if scenario_name.startswith("paper-real"):
-        return PAPER_REAL
+        return PAPER_REAL.rows()
     if "high-noise" in scenario_name:
-        return PAPER_HIGH_NOISE
-    return PAPER_SIM
+        return PAPER_HIGH_NOISE.rows()
+    return PAPER_SIM.rows()
 
 
 def _fmt(v: Any) -> str:
@@ -68,7 +106,8 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _check(worst: Any, crit) -> str:
+def check_result(worst: Any, crit: tuple[str, float] | None) -> str:
+    """The check column: "pass (< 0.3)" / "FAIL (< 0.3)" for the worst seed's value, "" without a criterion."""
     if crit is None:
         return ""
     if worst is None:
@@ -101,7 +140,7 @@ def render_report(scenario: dict, summary: dict, per_seed: list[dict], figures: 
     ]
     for key, label, paper, crit in reference_rows(name):
         s = summary.get(key, {})
-        lines.append(f"| {label} | {_fmt(s.get('mean'))} | {_fmt(s.get('worst'))} | {paper} | {_check(s.get('worst'), crit)} |")
+        lines.append(f"| {label} | {_fmt(s.get('mean'))} | {_fmt(s.get('worst'))} | {paper} | {check_result(s.get('worst'), crit)} |")
     lines += ["", render_section(summary, per_seed).rstrip("\n")]
     if appendix:
         lines += ["", appendix.rstrip("\n")]

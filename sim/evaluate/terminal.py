@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
-from sim.evaluate.report import _check, reference_rows
+from sim.evaluate.report import check_result, reference_rows
 
 
 def _num(v: float | None, fmt: str, unit: str = "") -> str:
@@ -59,7 +59,7 @@ def summary_table(scenario_name: str, summary: Mapping[str, Any]) -> str:
     checked = 0
     for key, label, _paper, crit in reference_rows(scenario_name):
         s = summary.get(key) or {}
-        check = _check(s.get("worst"), crit)
+        check = check_result(s.get("worst"), crit)
         if crit is not None:
             checked += 1
             failed += not check.startswith("pass")

@@ -7,13 +7,12 @@ share every metric and figure. Times are the samples' stamps (s, the run's time 
 
 from __future__ import annotations
 
-import math
 import operator
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from schemas import FollowerStatus, TruthPose, UwbMeasurement, VehicleEvent, VehicleSetpoint, VehicleState
+from schemas import FollowerStatus, TruthPose, UwbMeasurement, VehicleEvent, VehicleState
 
 _NAN = float("nan")
 
@@ -90,6 +89,17 @@ class Traces:
         return seq
 
 
+# topic -> the TraceRecorder list its samples go to
+_RECORDED_TOPICS = {
+    "follower/status": "status",
+    "truth/vehicle": "truth_vehicle",
+    "truth/target": "truth_target",
+    "vehicle/state": "state",
+    "uwb/measurement": "uwb",
+    "vehicle/event": "events",
+}
+
+
 class TraceRecorder:
     """Collects messages by topic; thread-safe enough for one writer (list appends)."""
 
@@ -103,19 +113,11 @@ class TraceRecorder:
         self.setpoints = 0
 
     def add(self, topic: str, msg) -> None:
-        """Records one sample of ``topic`` (e.g. "follower/status"); other topics are ignored."""
-        if topic == "follower/status":
-            self.status.append(msg)
-        elif topic == "truth/vehicle":
-            self.truth_vehicle.append(msg)
-        elif topic == "truth/target":
-            self.truth_target.append(msg)
-        elif topic == "vehicle/state":
-            self.state.append(msg)
-        elif topic == "uwb/measurement":
-            self.uwb.append(msg)
-        elif topic == "vehicle/event":
-            self.events.append(msg)
+        """Records one sample of ``topic`` (e.g. "follower/status"); vehicle/setpoint is counted, other
+        topics are ignored."""
+        name = _RECORDED_TOPICS.get(topic)
+        if name is not None:
+            getattr(self, name).append(msg)
         elif topic == "vehicle/setpoint":
             self.setpoints += 1
 
@@ -151,7 +153,3 @@ class TraceRecorder:
             st_guard=[getattr(m, "guard", None) for m in st],
         )
 
-
-def wrap_pi(a):
-    """Angle(s) wrapped to (-pi, pi]."""
-    return -((-np.asarray(a, float) + math.pi) % (2 * math.pi) - math.pi)
