@@ -51,7 +51,7 @@ class ExternalWorld:
         self.seed = self._w.seed
         self.dt_s = self._w.dt_s
         self._state_every = self._w._state_every
-        self._uwb_every = self._w._uwb_every
+        self.uwb_every_steps = self._w.uwb_every_steps
         self.antenna_height_m = self._w.antenna_height_m
         self._yaw_only = self._w._yaw_only_attitude
         self.state: VehicleState | None = None
@@ -103,7 +103,7 @@ class ExternalWorld:
             if s is not None:
                 tv = TruthPose(stamp=t, x_m=s.x_m, y_m=s.y_m, z_m=s.z_m, q=s.q, yaw_rad=s.yaw_rad, vx_m_s=s.vx_m_s,
                                vy_m_s=s.vy_m_s, vz_m_s=s.vz_m_s, body="vehicle")
-        if n % self._uwb_every == 0:
+        if n % self.uwb_every_steps == 0:
             self.block += 1
             due = True
             s = self.state

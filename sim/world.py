@@ -138,7 +138,7 @@ class World:
         self.seed = scenario.seed if seed is None else int(seed)
         self.dt_s = float(dt_s)
         self._state_every = max(1, round(state_period_s / dt_s))
-        self._uwb_every = max(1, round(float(scenario.sensor.get("block_period_s", uwb_period_s)) / dt_s))
+        self.uwb_every_steps = max(1, round(float(scenario.sensor.get("block_period_s", uwb_period_s)) / dt_s))  # steps per UWB block
         fcfg = follower_cfg
         if fcfg is None and (antenna_height_m is None or tag_height_m is None):
             fcfg = follower_config(scenario)
@@ -212,7 +212,7 @@ class World:
             out.state = veh.state_estimate(t)
             out.truth_vehicle = veh.truth(t)
             out.truth_target = self.target_truth(t)
-        if n % self._uwb_every == 0:
+        if n % self.uwb_every_steps == 0:
             self.block += 1
             out.uwb_due = True
             out.uwb = self.measure(t)

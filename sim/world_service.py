@@ -2,7 +2,10 @@
 
 Publishes uwb/measurement (10 Hz), vehicle/state, truth/vehicle, truth/target (50 Hz), vehicle/event and
 uwbf/@sim/clock (every 0.01 s step, 100 Hz of sim time); consumes vehicle/setpoint and vehicle/command
-(each command's result goes out as vehicle/event kind command_result with the command's id).
+(each command's result goes out as vehicle/event kind command_result with the command's id). With
+``--vehicles N`` (bus level) it simulates uav1..uavN (sim/fleet.py: each its own target, displaced east by
+``--vehicle-spacing-m``, in one world NED frame) on one clock, each on its own vehicle's keys; the lead bound
+below then waits for every vehicle's follower.
 
 Every sample of the world is published with Zenoh's BLOCK congestion control: under load the world slows
 down rather than dropping UWB blocks or states (which would make a follower hover for "stale" data that
@@ -41,7 +44,8 @@ import msgspec
 
 from schemas import SimClock
 from schemas.keys import SIM_CLOCK, alive_key
-from services.runtime import CommonSettings, ServiceContext, load_settings, run_service
+from services.runtime import Bus, CommonSettings, ServiceContext, load_settings, run_service
+from sim.fleet import DEFAULT_SPACING_M, MAX_VEHICLES
 from sim.scenarios import ScenarioError
 
 NAME = "sim-world"
@@ -61,6 +65,8 @@ class Settings(CommonSettings, kw_only=True):
     lead_nudge_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0, description="wall time without news from the follower after which the bound moves on by one tick (0: never), s")] = 0.25
     wait_follower_s: Annotated[float, msgspec.Meta(ge=0.0, le=600.0, description="hold t=0 until a follower is alive, up to this wall time, s")] = 0.0
     state_rate_hz: Annotated[float, msgspec.Meta(gt=0.0, le=100.0, description="vehicle/state and truth rate, Hz of sim time")] = 50.0
+    vehicles: Annotated[int, msgspec.Meta(ge=1, le=MAX_VEHICLES, description="simulated vehicles: 1 (the `vehicle` setting's), or uav1..uavN each with its own target, on one clock (bus level only)")] = 1
+    vehicle_spacing_m: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0, description="with several vehicles: each vehicle and its target displaced this far east of the previous one, m")] = DEFAULT_SPACING_M
     # --- device level (--devices): feed the emulators, the real drivers publish -------------------------------
     devices: Annotated[bool, msgspec.Meta(description="device level: feed a Qorvo pty, a MAVLink vehicle and a fake QTM server (1x wall clock)")] = False
     uwb_link: Annotated[str, msgspec.Meta(min_length=1, description="device level: path of the Qorvo pty's symlink")] = "/tmp/uwbf-ttyUWB"
@@ -161,92 +167,146 @@ class FollowerWatch:
             beat_at = time.monotonic() + heartbeat_s
 
 
+class VehicleLink:
+    """One simulated vehicle's world on the bus: its publishers, its setpoint and command queues, and the
+    liveliness and time of its follower."""
+
+    def __init__(self, ctx: ServiceContext, name: str, world, nudge_s: float) -> None:
+        self.name = name
+        self.world = world
+        self.bus = ctx.bus if name == ctx.bus.vehicle else Bus(ctx.session, name, ctx.bus.fmt, ctx.log)
+        self.p_uwb = self.bus.publisher("uwb/measurement", block=True)
+        self.p_state = self.bus.publisher("vehicle/state", block=True)
+        self.p_event = self.bus.publisher("vehicle/event", block=True)
+        self.p_tv = self.bus.publisher("truth/vehicle", block=True)
+        self.p_tt = self.bus.publisher("truth/target", block=True)
+        self.q_sp = self.bus.queue("vehicle/setpoint", maxlen=100)
+        self.q_cmd = self.bus.queue("vehicle/command", maxlen=100)
+        self.watch = FollowerWatch(nudge_s=nudge_s)
+        self.bus.subscribe("follower/status", self.watch.on_stamp)
+        self.bus.subscribe("vehicle/setpoint", self.watch.on_stamp)
+        self._live_sub = ctx.session.liveliness().declare_subscriber(alive_key(name, "follower"), self.watch.on_token, history=True)
+        self._own_bus = self.bus is not ctx.bus
+
+    def take_inputs(self) -> None:
+        """Commands (their results published) and setpoints that arrived since the last step."""
+        for rec in self.q_cmd.drain():
+            for ev in self.world.command(rec.msg):
+                self.p_event.put(ev)
+        for rec in self.q_sp.drain():
+            self.world.apply_setpoint(rec.msg)
+
+    def publish(self, out) -> None:
+        """What one step of its world made due."""
+        for ev in out.events:
+            self.p_event.put(ev)
+        if out.state is not None:
+            self.p_state.put(out.state)
+            self.p_tv.put(out.truth_vehicle)
+            self.p_tt.put(out.truth_target)
+        if out.uwb is not None:
+            self.p_uwb.put(out.uwb)
+
+    def close(self) -> None:
+        try:
+            self._live_sub.undeclare()
+        except Exception:
+            pass
+        if self._own_bus:
+            self.bus.close()
+
+
+def make_worlds(sc, s: Settings, follower_cfg) -> list[tuple[str, object]]:
+    """(vehicle name, World) of every simulated vehicle: one (the settings' vehicle) or a fleet uav1..uavN."""
+    from sim.world import World
+
+    if s.vehicles == 1:
+        return [(s.vehicle, World(sc, s.seed, state_period_s=1.0 / s.state_rate_hz, follower_cfg=follower_cfg))]
+    from sim.fleet import Fleet
+
+    fleet = Fleet(sc, s.vehicles, s.seed, spacing_m=s.vehicle_spacing_m, state_period_s=1.0 / s.state_rate_hz, follower_cfg=follower_cfg)
+    return list(zip(fleet.names, fleet.worlds))
+
+
 def body(ctx: ServiceContext, sc) -> None:
-    from sim.world import World, follower_config
+    from sim.world import follower_config
 
     s: Settings = ctx.settings
     fcfg = follower_config(sc)
-    world = World(sc, s.seed, state_period_s=1.0 / s.state_rate_hz, follower_cfg=fcfg)
+    worlds = make_worlds(sc, s, fcfg)
     if s.external_vehicle:
         from sim.external import body_external
 
         return body_external(ctx, sc)
-    bus = ctx.bus
     if s.devices:
-        return body_devices(ctx, sc, world)
-    p_clock = bus.publisher(SIM_CLOCK, block=True)
-    p_uwb = bus.publisher("uwb/measurement", block=True)
-    p_state = bus.publisher("vehicle/state", block=True)
-    p_event = bus.publisher("vehicle/event", block=True)
-    p_tv = bus.publisher("truth/vehicle", block=True)
-    p_tt = bus.publisher("truth/target", block=True)
-    q_sp = bus.queue("vehicle/setpoint", maxlen=100)
-    q_cmd = bus.queue("vehicle/command", maxlen=100)
-    watch = FollowerWatch(nudge_s=s.lead_nudge_s)
-    bus.subscribe("follower/status", watch.on_stamp)
-    bus.subscribe("vehicle/setpoint", watch.on_stamp)
-    live_sub = ctx.session.liveliness().declare_subscriber(alive_key(s.vehicle, "follower"), watch.on_token, history=True)
-    ctx.health.update({"scenario": sc.name, "seed": world.seed, "speed": s.speed})
-    speed = s.speed
+        return body_devices(ctx, sc, worlds[0][1])
+    p_clock = ctx.bus.publisher(SIM_CLOCK, block=True)
+    links: list[VehicleLink] = []
     try:
-        p_clock.put(SimClock(stamp=0.0, speed=speed, running=True))
-        if s.wait_follower_s > 0:
-            deadline = time.monotonic() + s.wait_follower_s
-            while not watch.known and time.monotonic() < deadline and not ctx.stop.is_set():
-                p_clock.put(SimClock(stamp=0.0, speed=speed, running=True))
-                ctx.stop.wait(0.05)
-            if not watch.known:
-                ctx.log.warning("no follower %s after %.1f s; starting anyway", "status" if watch.alive else "alive", s.wait_follower_s)
-        wall0 = time.monotonic()
-        sim0 = 0.0
-        lead_waits = 0
-        lead_gaveups = 0
-        while not ctx.stop.is_set() and not world.done:
-            for rec in q_cmd.drain():
-                for ev in world.command(rec.msg):
-                    p_event.put(ev)
-            for rec in q_sp.drain():
-                world.apply_setpoint(rec.msg)
-            t_next = world.t + world.dt_s
-            if speed > 0:
-                due = wall0 + (t_next - sim0) / speed
-                ahead = due - time.monotonic()
-                if ahead > 0.001:
-                    ctx.stop.wait(ahead)
-                elif ahead < -0.25:  # we fell behind (waited on the follower): re-anchor, do not rush
-                    wall0, sim0 = time.monotonic(), world.t
+        links += [VehicleLink(ctx, name, w, s.lead_nudge_s) for name, w in worlds]
+        run_bus_level(ctx, sc, links, p_clock)
+    finally:
+        for link in links:
+            link.close()
+
+
+def run_bus_level(ctx: ServiceContext, sc, links: list[VehicleLink], p_clock) -> None:
+    """The paced, lead-bound loop of every vehicle's world on one clock, until the scenario ends."""
+    s: Settings = ctx.settings
+    world = links[0].world  # every world steps together: the first one's time is the clock
+    watches = [link.watch for link in links]
+    ctx.health.update({"scenario": sc.name, "seed": world.seed, "speed": s.speed, **({"vehicles": [link.name for link in links]} if len(links) > 1 else {})})
+    speed = s.speed
+    p_clock.put(SimClock(stamp=0.0, speed=speed, running=True))
+    if s.wait_follower_s > 0:
+        deadline = time.monotonic() + s.wait_follower_s
+        while not all(w.known for w in watches) and time.monotonic() < deadline and not ctx.stop.is_set():
+            p_clock.put(SimClock(stamp=0.0, speed=speed, running=True))
+            ctx.stop.wait(0.05)
+        for link in links:
+            if not link.watch.known:
+                ctx.log.warning("no follower %s%s after %.1f s; starting anyway", "status" if link.watch.alive else "alive",
+                                "" if len(links) == 1 else f" of {link.name}", s.wait_follower_s)
+    wall0 = time.monotonic()
+    sim0 = 0.0
+    lead_waits = 0
+    lead_gaveups = 0
+    while not ctx.stop.is_set() and not world.done:
+        for link in links:
+            link.take_inputs()
+        t_next = world.t + world.dt_s
+        if speed > 0:
+            due = wall0 + (t_next - sim0) / speed
+            ahead = due - time.monotonic()
+            if ahead > 0.001:
+                ctx.stop.wait(ahead)
+            elif ahead < -0.25:  # we fell behind (waited on a follower): re-anchor, do not rush
+                wall0, sim0 = time.monotonic(), world.t
+        for link in links:  # the lead bound waits for every follower
+            watch = link.watch
             if not watch.allows(t_next, s.max_lead_s):
                 lead_waits += 1
                 t_now = world.t
                 if not watch.wait_lead(t_next, s.max_lead_s, s.lead_timeout_s, ctx.stop,
                                        heartbeat=lambda: p_clock.put(SimClock(stamp=t_now, speed=speed, running=True))):
                     lead_gaveups += 1
-                    ctx.bus.warn.warn("lead", "follower status lags more than %.2f s of sim time for %.1f s of wall time; going on", s.max_lead_s, s.lead_timeout_s)
-            if ctx.stop.is_set():
-                break
-            out = world.step()
-            for ev in out.events:
-                p_event.put(ev)
-            if out.state is not None:
-                p_state.put(out.state)
-                p_tv.put(out.truth_vehicle)
-                p_tt.put(out.truth_target)
-            if out.uwb is not None:
-                p_uwb.put(out.uwb)
-            p_clock.put(SimClock(stamp=out.t, speed=speed, running=True))
-            if world.n % 100 == 0:
-                ctx.health.update({"t_s": round(world.t, 3), "lead_waits": lead_waits, "lead_nudges": watch.nudges, "lead_gaveups": lead_gaveups,
-                                   "follower_known": watch.known, "follower_joins": watch.joins, "follower_leaves": watch.leaves})
-        if world.done:
-            for _ in range(5):
-                p_clock.put(SimClock(stamp=world.t, speed=speed, running=False))
-                time.sleep(0.02)
-            ctx.log.info("scenario %s ended at t = %.2f s (lead waits %d, nudges %d, gave up %d)", sc.name, world.t, lead_waits, watch.nudges, lead_gaveups)
-    finally:
-        try:
-            live_sub.undeclare()
-        except Exception:
-            pass
+                    ctx.bus.warn.warn("lead:" + link.name, "follower status%s lags more than %.2f s of sim time for %.1f s of wall time; going on",
+                                      "" if len(links) == 1 else f" of {link.name}", s.max_lead_s, s.lead_timeout_s)
+        if ctx.stop.is_set():
+            break
+        for link in links:
+            link.publish(link.world.step())
+        p_clock.put(SimClock(stamp=world.t, speed=speed, running=True))
+        if world.n % 100 == 0:
+            ctx.health.update({"t_s": round(world.t, 3), "lead_waits": lead_waits, "lead_nudges": sum(w.nudges for w in watches), "lead_gaveups": lead_gaveups,
+                               "follower_known": all(w.known for w in watches), "follower_joins": sum(w.joins for w in watches),
+                               "follower_leaves": sum(w.leaves for w in watches)})
+    if world.done:
+        for _ in range(5):
+            p_clock.put(SimClock(stamp=world.t, speed=speed, running=False))
+            time.sleep(0.02)
+        ctx.log.info("scenario %s ended at t = %.2f s (%s, lead waits %d, nudges %d, gave up %d)", sc.name, world.t,
+                     "1 vehicle" if len(links) == 1 else f"{len(links)} vehicles", lead_waits, sum(w.nudges for w in watches), lead_gaveups)
 
 
 def raise_priority(nice: int, log) -> int:
@@ -337,6 +397,9 @@ def main(argv: list[str] | None = None) -> int:
     settings, _ns = load_settings(Settings, NAME, argv)
     from sim.evaluate import resolve
 
+    if settings.vehicles > 1 and (settings.devices or settings.external_vehicle):
+        print(f"uwbf {NAME}: setting `vehicles`: several vehicles run at bus level only (not with devices or external_vehicle)", file=sys.stderr)
+        return 2
     try:
         sc = resolve(settings.scenario, config=settings.config, sensor=settings.sensor)
         if settings.duration_s is not None:
