@@ -36,11 +36,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import msgspec
 
-from schemas.follower import FollowerControl, FollowerStatus
+from schemas.follower import FollowerControl, FollowerMode, FollowerStatus
 from schemas.uwb import UwbMeasurement
 from schemas.vehicle import VehicleCommand, VehicleEvent, VehicleSetpoint, VehicleState
 from services.follower.config import FollowerConfig
@@ -48,6 +48,7 @@ from services.follower.controllers import ControlCommand, make_controller
 from services.follower.controllers.base import NO_DIAGNOSTICS, ControllerDiagnostics
 from services.follower.guard import GuardInput, SeparationGuard
 from services.follower.inputs import StampSync, mounted, uwb_problem, vehicle_problem
+from services.follower.mission import COMMANDING, FLYING, HOLDING, STARTED, STARTING_UP, MissionEvent, next_mode
 from services.follower.peers import PeerParams, guard_peers, nearest_peer
 from services.follower.safety import (
     clamp_speed,
@@ -58,9 +59,6 @@ from services.follower.safety import (
     remove_approach,
 )
 
-MODES = ("idle", "arming", "takeoff", "follow", "hover", "landing", "done", "pilot", "hold")
-# modes in which the follower is (or is becoming) the one flying the vehicle through offboard
-_COMMANDING = ("arming", "takeoff", "follow", "hover", "hold")
 _FAILURES = ("temporarily_rejected", "denied", "unsupported", "failed", "timeout", "cancelled")
 _STOP_S = 0.72  # a hold point lies this far ahead along the velocity: PX4's stop from a velocity (t63 of 1 -> 0 m/s)
 _BRAKE_MAX_AGE_S = 0.75  # a gap's stop setpoint only while the latest state is this young (PX4's offboard loss: 1 s)
@@ -92,9 +90,72 @@ class FollowerOutput:
 
 @dataclass
 class _Pending:
+    """A command sent to the flight controller, waiting for its final result."""
+
     id: int
     action: str
     sent_at: float
+
+
+StartPhase = Literal["", "stream", "offboard", "arm"]  # arming: streaming first, then asking for offboard, then arm
+_BEFORE_ARM: frozenset[StartPhase] = frozenset({"stream", "offboard"})
+HoverCause = Literal["", "uwb", "vehicle", "geofence"]  # why the follower hovers ("": not hovering yet)
+_LOSS_CAUSES: frozenset[HoverCause] = frozenset({"uwb", "vehicle"})  # hovers that end when the data is fresh again
+
+
+@dataclass
+class _StartUp:
+    """The start-up: asked for, in which phase, from the ground or in the air."""
+
+    pending: bool = False  # a start waits until the vehicle and the UWB are ready
+    auto: bool = False  # the pending start is the auto-start (never takes over a flying vehicle)
+    auto_refusal: str = ""  # why the auto-start did not take the vehicle (kept in the idle reason)
+    in_flight: bool = False  # the current start-up began with the vehicle in the air: no arm, no take-off
+    phase: StartPhase = ""
+    stream_start: float = 0.0  # when the stream began, s
+    takeoff_start: float = 0.0  # when the arm was accepted, s
+    took_off: bool = False  # the take-off is done (the geofence floor applies)
+
+
+@dataclass
+class _Commands:
+    """The exchange of commands with the flight controller: ids, the one waiting, retries."""
+
+    next_id: int = 1
+    pending: _Pending | None = None
+    retry_at: float | None = None
+    retry_action: str | None = None
+    attempts: dict[str, int] = field(default_factory=dict)  # failed attempts per action
+
+
+@dataclass
+class _Seen:
+    """What the follower has seen of the vehicle since its start-up began."""
+
+    offboard: bool = False  # the vehicle reported OFFBOARD (leaving it later is a takeover)
+    armed: bool = False  # the vehicle reported armed (disarming later is a takeover or the end)
+    battery_low: bool = False  # the low-battery landing was asked for (once)
+
+
+@dataclass
+class _Stream:
+    """The offboard setpoint stream: on or off, its target and what went out last."""
+
+    on: bool = False
+    target: dict[str, float | None] = field(default_factory=dict)  # vx, vy, x, y, z, yaw of the next setpoint
+    yaw_emitted: float | None = None  # the rate-limited yaw of the last setpoint, rad
+    last_emit_t: float | None = None
+    last_sp: VehicleSetpoint | None = None
+
+
+@dataclass
+class _Gap:
+    """A vehicle-state gap while streaming (see the module docstring): no setpoints, no automatic commands."""
+
+    active: bool = False
+    since: float | None = None  # the latest state's stamp when the gap began
+    end_after: float | None = None  # the gap ends on a fresh state stamped at or after this
+    count: int = 0  # gaps so far
 
 
 def _airborne(v: VehicleState) -> bool:
@@ -143,36 +204,23 @@ class FollowerCore:
         self.controller = make_controller(controller, config)
         self.controller_name = controller
         self.auto_start = auto_start
-        self.mode = "idle"
+        self.mode: FollowerMode = "idle"
         self.reason = "waiting for vehicle state and UWB"
         self.rejected_inputs = 0
         self.repeated_uwb = 0
         self.error_blocks = 0
         self.vehicle: VehicleState | None = None
-        self._start_pending = auto_start
         self._uwb_block: int | None = None
         self._uwb_stamp: float | None = None
         self._meas_stamp: float | None = None  # stamp of the latest valid measurement
-        self._next_id = command_id_base
-        self._pending: _Pending | None = None
-        self._retry_at: float | None = None
-        self._retry_action: str | None = None
-        self._attempts: dict[str, int] = {}
-        self._phase = ""  # arming: stream | offboard | arm
-        self._stream_start = 0.0
-        self._takeoff_start = 0.0
-        self._streaming = False
-        self._offboard_seen = False
-        self._armed_seen = False
-        self._battery_landed = False
-        self._took_off = False
-        self._hover_cause = ""  # uwb | vehicle | geofence
-        self._land_at: float | None = None
+        self._startup = _StartUp(pending=auto_start, auto=auto_start)
+        self._cmds = _Commands(next_id=command_id_base)
+        self._seen = _Seen()
+        self._stream = _Stream()
+        self._gap = _Gap()
+        self._hover_cause: HoverCause = ""
+        self._land_at: float | None = None  # land at this time (after a geofence hover)
         self._home_xy: tuple[float, float] | None = None
-        self._target: dict[str, float | None] = {}
-        self._yaw_emitted: float | None = None
-        self._last_emit_t: float | None = None
-        self._last_sp: VehicleSetpoint | None = None
         self._diag: ControllerDiagnostics = NO_DIAGNOSTICS  # the law's latest diagnostics
         self._fc_said: tuple[float, str] | None = None  # (now, text) of the latest failsafe / warning
         self._rho_hist: list[tuple[float, float]] = []  # (stamp s, measured planar range m) of recent samples
@@ -190,17 +238,14 @@ class FollowerCore:
         self._peer_params = PeerParams(min_distance_m=config.peer_min_distance_m)
         self._peer_reason: tuple[float, str] | None = None  # (now, reason) of its latest step
         self.rejected_peer_states = 0
-        # restarts, gaps, acknowledgements
-        self._start_auto = auto_start  # the pending start is the auto-start (never takes over a flying vehicle)
-        self._auto_refusal = ""  # why the auto-start did not take the vehicle (kept in the idle reason)
-        self._start_in_flight = False  # the current start-up began with the vehicle in the air: no arm, no take-off
-        self._gap = False  # a vehicle-state gap while streaming: no setpoints, no automatic commands
-        self._gap_since: float | None = None
-        self._gap_end_after: float | None = None  # the gap ends on a fresh state stamped at or after this
-        self.gaps = 0
         self._vsync = StampSync(ahead_s=config.max_future_s, behind_s=config.vehicle_stale_s)
         self.control_id: int | None = None
         self.control_result = ""
+
+    @property
+    def gaps(self) -> int:
+        """Vehicle-state gaps while streaming so far."""
+        return self._gap.count
 
     @property
     def clock_resyncs(self) -> int:
@@ -258,65 +303,65 @@ class FollowerCore:
         if prev is not None and msg.stamp < prev.stamp and prev.stamp - msg.stamp <= 1.0:
             return self._out  # out of order (a step further back: the source's clock went back; taken, as stale)
         c = self.config
-        if prev is not None and self._streaming and not self._gap and msg.stamp - prev.stamp > c.vehicle_stale_s:
+        if prev is not None and self._stream.on and not self._gap.active and msg.stamp - prev.stamp > c.vehicle_stale_s:
             self._enter_gap(f"vehicle state gap of {msg.stamp - prev.stamp:.2f} s", now, brake=False)  # no tick saw it
         self.vehicle = msg
-        if self._gap:
-            if self._vehicle_fresh(now) and self._gap_end_after is None:
-                self._gap_end_after = now  # a state from before this moment may predate PX4's failsafe
-            gap_over = self._gap_end_after is not None and msg.stamp >= self._gap_end_after and self._vehicle_fresh(now)
-        if self.mode in _COMMANDING and self._streaming:
+        if self._gap.active:
+            if self._vehicle_fresh(now) and self._gap.end_after is None:
+                self._gap.end_after = now  # a state from before this moment may predate PX4's failsafe
+            gap_over = self._gap.end_after is not None and msg.stamp >= self._gap.end_after and self._vehicle_fresh(now)
+        if self.mode in COMMANDING and self._stream.on:
             if msg.flight_mode == "OFFBOARD":
-                self._offboard_seen = True
-            elif self._offboard_seen or (self._start_in_flight and msg.flight_mode in PILOT_MODES):
-                gap = f" during a {now - self._gap_since:.2f} s vehicle-state gap" if self._gap and self._gap_since is not None else ""
+                self._seen.offboard = True
+            elif self._seen.offboard or (self._startup.in_flight and msg.flight_mode in PILOT_MODES):
+                gap = f" during a {now - self._gap.since:.2f} s vehicle-state gap" if self._gap.active and self._gap.since is not None else ""
                 self._to_pilot(f"flight mode changed to {msg.flight_mode}{gap} without the follower asking", now)
                 return self._out
             if msg.armed:
-                self._armed_seen = True
-            elif self._armed_seen:
+                self._seen.armed = True
+            elif self._seen.armed:
                 if _airborne(msg):
                     self._to_pilot("vehicle disarmed in the air without the follower asking", now)
                 else:
                     self._stop_streaming()
-                    self._goto("done", "vehicle disarmed on the ground without the follower asking")
+                    self._transition("disarmed", "vehicle disarmed on the ground without the follower asking")
                 return self._out
         if self.mode == "pilot" and not msg.armed and msg.landed_state == "on_ground":
-            self._goto("done", "landed and disarmed (the pilot's or PX4's landing)")
+            self._transition("landed", "landed and disarmed (the pilot's or PX4's landing)")
             return self._out
         if self.mode == "landing" and not msg.armed and not _airborne(msg):
             self._stop_streaming()
-            self._pending = None
-            self._retry_at = None
-            self._goto("done", "landed and disarmed")
+            self._cmds.pending = None
+            self._cmds.retry_at = None
+            self._transition("landed", "landed and disarmed")
             return self._out
-        if self._gap:
+        if self._gap.active:
             if not gap_over:
                 return self._out
             self._end_gap(now)
         if (
-            self.mode in _COMMANDING and self._streaming and msg.armed and not self._battery_landed
+            self.mode in COMMANDING and self._stream.on and msg.armed and not self._seen.battery_low
             and msg.battery_remaining_frac is not None and msg.battery_remaining_frac < c.low_battery_frac
         ):
-            self._battery_landed = True
+            self._seen.battery_low = True
             self._land(now, f"low battery: {msg.battery_remaining_frac:.0%} < {c.low_battery_frac:.0%}")
             return self._out
-        if self.mode in ("arming", "takeoff") and self._streaming and not self._start_in_flight and msg.landed_state == "on_ground":
+        if self.mode in STARTING_UP and self._stream.on and not self._startup.in_flight and msg.landed_state == "on_ground":
             # on the ground the vehicle cannot move: its estimate's wander is no motion. The take-off holds the
             # estimate where the vehicle leaves the ground, so that wander is not flown once airborne.
-            if self._target.get("x") is not None:
-                self._target["x"], self._target["y"] = msg.x_m, msg.y_m
+            if self._stream.target.get("x") is not None:
+                self._stream.target["x"], self._stream.target["y"] = msg.x_m, msg.y_m
         if self.mode == "takeoff" and msg.armed and abs(-msg.z_m - c.flight_height_m) <= c.takeoff_tolerance_m:
             self.controller.reset()
-            self._took_off = True
-            self._goto("follow", f"take-off height {-msg.z_m:.2f} m reached")
+            self._startup.took_off = True
+            self._transition("height_reached", f"take-off height {-msg.z_m:.2f} m reached")
         centre = self._fence_centre()
-        if self.mode in ("takeoff", "follow", "hover", "hold") and self._streaming and centre is not None:
+        if self.mode in FLYING and self._stream.on and centre is not None:
             if not (self.mode == "hover" and self._hover_cause == "geofence"):
-                floor = c.geofence_floor_m if self._took_off else None  # no floor before the take-off is done
+                floor = c.geofence_floor_m if self._startup.took_off else None  # no floor before the take-off is done
                 why = geofence_violation(msg.x_m, msg.y_m, msg.z_m, centre, c.geofence_radius_m, floor, c.geofence_ceiling_m)
                 if why is not None:
-                    self._hover("geofence", why + f"; landing in {c.geofence_hover_s:g} s", now)
+                    self._hover("geofence", "geofence", why + f"; landing in {c.geofence_hover_s:g} s", now)
                     self._land_at = now + c.geofence_hover_s
                     return self._out
         self._check_resume(now)
@@ -346,13 +391,13 @@ class FollowerCore:
         if msg.kind in ("failsafe", "mode_change") or (msg.kind == "status_text" and msg.severity is not None and msg.severity <= 4):
             if msg.text:
                 self._fc_said = (now, msg.text)  # quoted in the reason of a takeover that follows
-        p = self._pending
+        p = self._cmds.pending
         if msg.kind != "command_result" or p is None or msg.command_id != p.id:
             return self._out
         if msg.result == "in_progress":
             p.sent_at = now  # still working: wait another timeout
             return self._out
-        self._pending = None
+        self._cmds.pending = None
         if msg.result == "accepted":
             self._on_accepted(p.action, now)
         else:
@@ -384,32 +429,32 @@ class FollowerCore:
         """The 10 Hz tick: timeouts and retries, freshness, the setpoint stream and the status."""
         self._out = FollowerOutput()
         c = self.config
-        if self._streaming and not self._gap and not self._vehicle_fresh(now):
+        if self._stream.on and not self._gap.active and not self._vehicle_fresh(now):
             v = self.vehicle
-            if self.mode == "arming" and self._phase in ("stream", "offboard") and not (v is not None and (v.armed or _in_flight(v))):
+            if self.mode == "arming" and self._startup.phase in _BEFORE_ARM and not (v is not None and (v.armed or _in_flight(v))):
                 self._abort_start_if_unready(now)  # on the ground before the arm: back to idle, start pending
             else:
                 self._enter_gap(f"vehicle state stale ({self._vehicle_why(now)})", now)
-        if self._gap:  # no automatic command until a fresh state (a result may still come in)
+        if self._gap.active:  # no automatic command until a fresh state (a result may still come in)
             self._out.status = self._status(now)
             return self._out
-        p = self._pending
+        p = self._cmds.pending
         if p is not None and now - p.sent_at > c.command_timeout_s:
-            self._pending = None
+            self._cmds.pending = None
             self._on_failed(p.action, f"timeout: no result within {c.command_timeout_s:g} s", now)
-        if self._retry_at is not None and now >= self._retry_at and self._retry_action is not None:
-            action, self._retry_at, self._retry_action = self._retry_action, None, None
+        if self._cmds.retry_at is not None and now >= self._cmds.retry_at and self._cmds.retry_action is not None:
+            action, self._cmds.retry_at, self._cmds.retry_action = self._cmds.retry_action, None, None
             self._send(action, now)
-        if self.mode == "arming" and self._phase == "stream" and now - self._stream_start >= c.stream_before_offboard_s:
+        if self.mode == "arming" and self._startup.phase == "stream" and now - self._startup.stream_start >= c.stream_before_offboard_s:
             if not self._abort_start_if_unready(now):
                 v = self.vehicle
-                if self._start_in_flight and v is not None and v.flight_mode == "OFFBOARD":
-                    self._phase = ""
+                if self._startup.in_flight and v is not None and v.flight_mode == "OFFBOARD":
+                    self._startup.phase = ""
                     self._airborne_started(now, "already in OFFBOARD")  # PX4 still in offboard: nothing to ask
                 else:
-                    self._phase = "offboard"
+                    self._startup.phase = "offboard"
                     self._send("offboard", now)
-        if self.mode == "takeoff" and now - self._takeoff_start > c.takeoff_timeout_s:
+        if self.mode == "takeoff" and now - self._startup.takeoff_start > c.takeoff_timeout_s:
             self._land(now, f"take-off height not reached within {c.takeoff_timeout_s:g} s")
         if self._land_at is not None and now >= self._land_at:
             self._land_at = None
@@ -417,21 +462,21 @@ class FollowerCore:
         age = self.measurement_age_s(now)
         if self.mode == "follow":
             if not self._vehicle_fresh(now):
-                self._hover("vehicle", f"vehicle state stale ({self._vehicle_why(now)})", now)
+                self._hover("stale", "vehicle", f"vehicle state stale ({self._vehicle_why(now)})", now)
             elif age is None or age > c.hover_after_s:
-                self._hover("uwb", "UWB stale: " + ("no measurement" if age is None else f"latest valid sample {age:.2f} s old"), now)
+                self._hover("stale", "uwb", "UWB stale: " + ("no measurement" if age is None else f"latest valid sample {age:.2f} s old"), now)
             else:
                 cmd = self.controller.on_tick(self.vehicle, now)
                 if cmd is not None:
                     self._apply(cmd, now)
-        elif self.mode == "hover" and self._hover_cause in ("uwb", "vehicle") and (age is None or age > c.land_after_s):
+        elif self.mode == "hover" and self._hover_cause in _LOSS_CAUSES and (age is None or age > c.land_after_s):
             self._land(now, "UWB stale: " + ("no measurement" if age is None else f"latest valid sample {age:.2f} s old"))
         self._check_resume(now)
         self._maybe_start(now)
-        if self.mode == "idle" and not self._start_pending:
+        if self.mode == "idle" and not self._startup.pending:
             why = self._ready_why(now)
-            self._goto("idle", f"not ready: {why}" if why else (self._auto_refusal or "ready; waiting for an operator start"))
-        if self._streaming and self._out.setpoint is None:
+            self._say(f"not ready: {why}" if why else (self._startup.auto_refusal or "ready; waiting for an operator start"))
+        if self._stream.on and self._out.setpoint is None:
             self._emit(now)
         self._out.status = self._status(now)
         return self._out
@@ -554,7 +599,7 @@ class FollowerCore:
     @property
     def streaming(self) -> bool:
         """True while the follower streams offboard setpoints."""
-        return self._streaming
+        return self._stream.on
 
     def _vehicle_why(self, now: float) -> str:
         v = self.vehicle
@@ -577,7 +622,15 @@ class FollowerCore:
         return age is not None and age <= self.config.hover_after_s
 
     # --- transitions ----------------------------------------------------------------------------------------
-    def _goto(self, mode: str, reason: str) -> None:
+    def _transition(self, event: MissionEvent, reason: str) -> None:
+        """The mission event ``event`` happened: the mode it leads to (services/follower/mission.py), and why."""
+        self._goto(next_mode(self.mode, event), reason)
+
+    def _say(self, reason: str) -> None:
+        """A new reason in the same mode (no transition)."""
+        self._goto(self.mode, reason)
+
+    def _goto(self, mode: FollowerMode, reason: str) -> None:
         if mode != self.mode or reason != self.reason:
             head = mode if mode == self.mode else f"{self.mode} -> {mode}"
             self._out.notes.append(("transition", f"{head}: {reason}"))
@@ -590,10 +643,10 @@ class FollowerCore:
         return self._out
 
     def _stop_streaming(self) -> None:
-        self._streaming = False
+        self._stream.on = False
         self._land_at = None
-        self._gap = False
-        self._gap_end_after = None
+        self._gap.active = False
+        self._gap.end_after = None
 
     def _fence_centre(self) -> tuple[float, float] | None:
         """The geofence centre: the vehicle's home if it reports one (it survives a follower restart), else the
@@ -611,7 +664,7 @@ class FollowerCore:
         v = self.vehicle
         z = -self.config.flight_height_m if z is None else z
         if v is None:
-            self._set_target(vx=0.0, vy=0.0, z=z, yaw=self._yaw_emitted or 0.0)
+            self._set_target(vx=0.0, vy=0.0, z=z, yaw=self._stream.yaw_emitted or 0.0)
             return
         x, y = v.x_m, v.y_m
         if v.landed_state != "on_ground":
@@ -632,33 +685,33 @@ class FollowerCore:
         return ""
 
     def _start(self, now: float, source: str) -> str:
-        self._start_auto = False
-        self._auto_refusal = ""
-        if self.mode in ("arming", "takeoff", "follow", "hover") and self._streaming:
+        self._startup.auto = False
+        self._startup.auto_refusal = ""
+        if self.mode in STARTED and self._stream.on:
             self._out.notes.append(("transition", f"start from {source} ignored: already {self.mode}"))
             return f"ignored: already {self.mode}"
-        if self.mode == "hold" and self._streaming:
+        if self.mode == "hold" and self._stream.on:
             self.controller.reset()
-            if self._uwb_fresh(now) and self._vehicle_fresh(now) and not self._gap:
-                self._goto("follow", f"start from {source}: following again")
+            if self._uwb_fresh(now) and self._vehicle_fresh(now) and not self._gap.active:
+                self._transition("resume", f"start from {source}: following again")
                 return "accepted: following again"
-            self._hover("uwb", f"start from {source}: waiting for fresh UWB", now)
+            self._hover("resume_stale", "uwb", f"start from {source}: waiting for fresh UWB", now)
             return "accepted: hovering until the UWB is fresh, then following"
         v = self.vehicle
         if v is not None and _in_flight(v):
             why = self._in_flight_refusal(v)
             if why:
-                self._start_pending = False
-                self._goto(self.mode, f"start from {source} refused: {why}")
+                self._startup.pending = False
+                self._say(f"start from {source} refused: {why}")
                 return f"refused: {why}"
-        self._start_pending = True
-        self._goto(self.mode, f"start from {source}: waiting until ready")
+        self._startup.pending = True
+        self._say(f"start from {source}: waiting until ready")
         self._maybe_start(now)
         if self.mode == "arming":
-            if self._start_in_flight:
+            if self._startup.in_flight:
                 return f"accepted: vehicle in the air in {v.flight_mode}: taking offboard, no arm, no take-off"
             return "accepted: starting (stream, offboard, arm, take-off)"
-        if self._start_pending:
+        if self._startup.pending:
             return f"accepted: start pending: {self._ready_why(now)}"
         return f"refused: {self.reason}"
 
@@ -674,49 +727,49 @@ class FollowerCore:
         return ""
 
     def _maybe_start(self, now: float) -> None:
-        if not self._start_pending:
+        if not self._startup.pending:
             return
         why = self._ready_why(now)
         if why:
-            self._goto(self.mode, f"start pending: {why}")
+            self._say(f"start pending: {why}")
             return
         v = self.vehicle
         in_flight = _in_flight(v)
-        if self._start_auto and (in_flight or v.armed):
-            self._start_pending = self._start_auto = False
+        if self._startup.auto and (in_flight or v.armed):
+            self._startup.pending = self._startup.auto = False
             where = "in the air" if in_flight else "armed"
-            self._auto_refusal = (f"auto-start refused: the vehicle is already {where} (mode {v.flight_mode}); "
+            self._startup.auto_refusal = (f"auto-start refused: the vehicle is already {where} (mode {v.flight_mode}); "
                                   "not taking it over, waiting for an operator start")
-            self._goto(self.mode, self._auto_refusal)
+            self._say(self._startup.auto_refusal)
             return
         if in_flight:
             refusal = self._in_flight_refusal(v)
             if refusal:
-                self._start_pending = False
-                self._goto(self.mode, f"start refused: {refusal}")
+                self._startup.pending = False
+                self._say(f"start refused: {refusal}")
                 return
-        self._start_pending = False
-        self._start_auto = False
+        self._startup.pending = False
+        self._startup.auto = False
         self.controller.reset()
-        self._pending = None
-        self._retry_at = None
-        self._attempts = {}
-        self._battery_landed = False
-        self._offboard_seen = False
-        self._armed_seen = False
-        self._took_off = in_flight
-        self._start_in_flight = in_flight
+        self._cmds.pending = None
+        self._cmds.retry_at = None
+        self._cmds.attempts = {}
+        self._seen.battery_low = False
+        self._seen.offboard = False
+        self._seen.armed = False
+        self._startup.took_off = in_flight
+        self._startup.in_flight = in_flight
         self._land_at = None
-        self._gap = False
-        self._gap_end_after = None
+        self._gap.active = False
+        self._gap.end_after = None
         if not in_flight:
             if self._home_xy is None or not v.armed:
                 self._home_xy = (v.x_m, v.y_m)  # the take-off point (unless the vehicle reports its home)
         elif self._home_xy is None:
             self._home_xy = (0.0, 0.0)  # a restart in the air: the local origin, PX4's take-off point
-        self._phase = "stream"
-        self._stream_start = now
-        self._streaming = True
+        self._startup.phase = "stream"
+        self._startup.stream_start = now
+        self._stream.on = True
         c = self.config
         if in_flight:
             self._hold_here(min(max(v.z_m, -c.geofence_ceiling_m), -c.geofence_floor_m))  # hold here, at this height
@@ -725,21 +778,21 @@ class FollowerCore:
         else:
             self._hold_here()
             msg = f"ready: streaming setpoints {c.stream_before_offboard_s:g} s before offboard"
-        self._yaw_emitted = v.yaw_rad
-        self._goto("arming", msg)
+        self._stream.yaw_emitted = v.yaw_rad
+        self._transition("start", msg)
         self._emit(now)
 
     def _airborne_started(self, now: float, why: str) -> None:
         """A start in the air has offboard: follow from the current height (no arm, no take-off)."""
-        self._phase = ""
-        self._took_off = True
+        self._startup.phase = ""
+        self._startup.took_off = True
         self.controller.reset()
         v = self.vehicle
         h = f"{-v.z_m:.2f} m" if v is not None else "the current height"
         if self._uwb_fresh(now) and self._vehicle_fresh(now):
-            self._goto("follow", f"{why}: following from {h} (no arm, no take-off)")
+            self._transition("in_air_fresh", f"{why}: following from {h} (no arm, no take-off)")
         else:
-            self._hover("uwb", f"{why}: hovering at {h} until the UWB is fresh", now)
+            self._hover("in_air_stale", "uwb", f"{why}: hovering at {h} until the UWB is fresh", now)
 
     def _abort_start_if_unready(self, now: float) -> bool:
         """Before offboard and before arm on the ground: data gone stale -> back to idle, start still pending."""
@@ -747,19 +800,20 @@ class FollowerCore:
         v = self.vehicle
         if not why or (v is not None and (v.armed or _airborne(v))):
             return False
-        self._pending = None
-        self._retry_at = None
+        self._cmds.pending = None
+        self._cmds.retry_at = None
         self._stop_streaming()
-        self._start_pending = True
-        self._goto("idle", f"start-up stopped before arming: {why}; start pending")
+        self._startup.pending = True
+        self._transition("start_unready", f"start-up stopped before arming: {why}; start pending")
         return True
 
-    def _hover(self, cause: str, reason: str, now: float) -> None:
-        """Hover: hold the horizontal position where the hover began, at the flight height, yaw held."""
+    def _hover(self, event: MissionEvent, cause: HoverCause, reason: str, now: float) -> None:
+        """Hover (``event`` leads there): hold the horizontal position where the hover began, at the flight
+        height, yaw held."""
         self.controller.reset()
         self._hover_cause = cause
         self._hold_here()
-        self._goto("hover", reason)
+        self._transition(event, reason)
         self._emit(now)
 
     def _enter_gap(self, why: str, now: float, brake: bool = True) -> None:
@@ -771,124 +825,124 @@ class FollowerCore:
         v = self.vehicle
         brake = brake and v is not None and now - v.stamp <= _BRAKE_MAX_AGE_S
         if brake and self.mode == "follow":
-            t = self._target
+            t = self._stream.target
             z = t.get("z")
             self._set_target(vx=0.0, vy=0.0, z=-self.config.flight_height_m if z is None else z, yaw=t.get("yaw"))
             self._emit(now)
         elif brake:
             self._emit(now)
-        self._gap = True
-        self._gap_since = self.vehicle.stamp if self.vehicle is not None else now
-        self._gap_end_after = None
-        self.gaps += 1
+        self._gap.active = True
+        self._gap.since = self.vehicle.stamp if self.vehicle is not None else now
+        self._gap.end_after = None
+        self._gap.count += 1
         self.controller.reset()
         reason = f"{why}: no setpoints until a fresh vehicle state"
         if self.mode == "follow":
             self._hover_cause = "vehicle"
-            self._goto("hover", reason)
+            self._transition("stale", reason)
         else:
-            self._goto(self.mode, reason)
+            self._say(reason)
 
     def _end_gap(self, now: float) -> None:
         """A fresh state after a gap, still OFFBOARD and armed (else the takeover checks acted): stream again."""
-        self._gap = False
-        self._gap_end_after = None
+        self._gap.active = False
+        self._gap.end_after = None
         v = self.vehicle
-        dur = now - self._gap_since if self._gap_since is not None else 0.0
-        if self.mode in ("hover", "hold"):
-            z = self._target.get("z")
+        dur = now - self._gap.since if self._gap.since is not None else 0.0
+        if self.mode in HOLDING:
+            z = self._stream.target.get("z")
             self._hold_here(z)  # hold where the vehicle is now, not where it was before the gap
-        self._goto(self.mode, f"vehicle state fresh again after {dur:.2f} s, still {v.flight_mode}: streaming again")
+        self._say(f"vehicle state fresh again after {dur:.2f} s, still {v.flight_mode}: streaming again")
         self._emit(now)
 
     def _check_resume(self, now: float) -> None:
-        if self.mode == "hover" and self._hover_cause in ("uwb", "vehicle") and self._streaming and not self._gap:
+        if self.mode == "hover" and self._hover_cause in _LOSS_CAUSES and self._stream.on and not self._gap.active:
             if self._uwb_fresh(now) and self._vehicle_fresh(now):
                 self.controller.reset()
-                self._goto("follow", "UWB and vehicle state fresh again")
+                self._transition("fresh", "UWB and vehicle state fresh again")
 
     def _to_pilot(self, reason: str, now: float) -> None:
         if self._fc_said is not None and now - self._fc_said[0] <= 2.0:
             reason += f" (flight controller: {self._fc_said[1][:80]})"
         self.controller.reset()
         self._stop_streaming()
-        self._pending = None
-        self._retry_at = None
-        self._start_pending = False
-        self._goto("pilot", reason + "; not commanding until an operator sends start")
+        self._cmds.pending = None
+        self._cmds.retry_at = None
+        self._startup.pending = False
+        self._transition("takeover", reason + "; not commanding until an operator sends start")
 
     def _hold(self, now: float, source: str) -> str:
-        self._start_pending = False
-        if self.mode == "arming" and not (self.vehicle is not None and self.vehicle.armed) and not self._start_in_flight:
-            self._pending = None
-            self._retry_at = None
+        self._startup.pending = False
+        if self.mode == "arming" and not (self.vehicle is not None and self.vehicle.armed) and not self._startup.in_flight:
+            self._cmds.pending = None
+            self._cmds.retry_at = None
             self._stop_streaming()
-            self._goto("hold", f"hold from {source}: start-up stopped on the ground")
+            self._transition("hold", f"hold from {source}: start-up stopped on the ground")
             return "accepted: start-up stopped on the ground"
-        if self.mode in _COMMANDING and self._streaming:
+        if self.mode in COMMANDING and self._stream.on:
             self.controller.reset()
-            self._pending = None
-            self._retry_at = None
+            self._cmds.pending = None
+            self._cmds.retry_at = None
             v = self.vehicle
-            z = self._target.get("z")
-            if z is None or (self.mode in ("arming", "takeoff") and v is not None):
+            z = self._stream.target.get("z")
+            if z is None or (self.mode in STARTING_UP and v is not None):
                 z = -self.config.flight_height_m if v is None else min(max(v.z_m, -self.config.geofence_ceiling_m), 0.0)
             self._hold_here(z)  # where it is now (a take-off's climb stops where it is)
-            self._goto("hold", f"hold from {source}: hovering")
+            self._transition("hold", f"hold from {source}: hovering")
             self._emit(now)
-            gap = " (once the vehicle state is fresh again)" if self._gap else ""
+            gap = " (once the vehicle state is fresh again)" if self._gap.active else ""
             return f"accepted: hovering here{gap}"
         v = self.vehicle
         if self.mode == "landing" and v is not None and (v.armed or _airborne(v)):
             self._stop_streaming()
             self._send("hold", now)
-            self._goto("hold", f"hold from {source}: landing stopped, flight controller asked to hold")
+            self._transition("hold", f"hold from {source}: landing stopped, flight controller asked to hold")
             return "accepted: landing stopped, flight controller asked to hold"
         was = self.mode
-        self._goto("hold", f"hold from {source} in mode {self.mode}: nothing to command")
+        self._transition("hold", f"hold from {source} in mode {self.mode}: nothing to command")
         return f"accepted: nothing to command in mode {was}; no start pending"
 
     def _land(self, now: float, reason: str) -> str:
-        self._start_pending = False
-        self._retry_at = None
+        self._startup.pending = False
+        self._cmds.retry_at = None
         self._land_at = None
-        self._attempts.pop("land", None)
+        self._cmds.attempts.pop("land", None)
         self.controller.reset()
         v = self.vehicle
         flying = v is not None and (v.armed or _airborne(v))
         # after the arm was accepted the state may not show it yet: a follower flying the vehicle lands it
-        flying = flying or (v is not None and self._streaming and self.mode in ("takeoff", "follow", "hover", "hold"))
+        flying = flying or (v is not None and self._stream.on and self.mode in FLYING)
         if not flying:
-            self._pending = None
+            self._cmds.pending = None
             self._stop_streaming()
-            self._goto("done", reason + "; on the ground, nothing to land")
+            self._transition("land_on_ground", reason + "; on the ground, nothing to land")
             return "accepted: on the ground, nothing to land"
-        if self._streaming:  # keep a hover stream until the flight controller accepts the landing
-            z = self._target.get("z")
+        if self._stream.on:  # keep a hover stream until the flight controller accepts the landing
+            z = self._stream.target.get("z")
             self._hold_here(-self.config.flight_height_m if z is None else z)
             self._emit(now)
-        self._goto("landing", reason)
+        self._transition("land", reason)
         self._send("land", now)
         return "accepted: landing"
 
     def _send(self, action: str, now: float) -> None:
-        cid = self._next_id
-        self._next_id += 1
-        self._pending = _Pending(cid, action, now)
+        cid = self._cmds.next_id
+        self._cmds.next_id += 1
+        self._cmds.pending = _Pending(cid, action, now)
         self._out.commands.append(VehicleCommand(stamp=now, id=cid, action=action, source="follower"))
 
     def _on_accepted(self, action: str, now: float) -> None:
-        self._attempts.pop(action, None)
+        self._cmds.attempts.pop(action, None)
         if action == "offboard" and self.mode == "arming":
-            if self._start_in_flight:
+            if self._startup.in_flight:
                 self._airborne_started(now, "offboard accepted")
             elif not self._abort_start_if_unready(now):
-                self._phase = "arm"
+                self._startup.phase = "arm"
                 self._send("arm", now)
         elif action == "arm" and self.mode == "arming":
-            self._phase = ""
-            self._takeoff_start = now
-            self._goto("takeoff", f"armed in offboard: taking off to {self.config.flight_height_m:g} m")
+            self._startup.phase = ""
+            self._startup.takeoff_start = now
+            self._transition("armed", f"armed in offboard: taking off to {self.config.flight_height_m:g} m")
         elif action == "land" and self.mode == "landing":
             self._stop_streaming()  # the flight controller lands by itself now (AUTO.LAND)
 
@@ -897,21 +951,21 @@ class FollowerCore:
         relevant = (action in ("offboard", "arm") and self.mode == "arming") or (action == "land" and self.mode == "landing")
         if not relevant:
             return
-        n = self._attempts.get(action, 0) + 1
-        self._attempts[action] = n
+        n = self._cmds.attempts.get(action, 0) + 1
+        self._cmds.attempts[action] = n
         if n <= c.command_retries:
-            self._retry_at = now + c.command_retry_wait_s
-            self._retry_action = action
-            self._goto(self.mode, f"{action} {why}; retry {n}/{c.command_retries} in {c.command_retry_wait_s:g} s")
+            self._cmds.retry_at = now + c.command_retry_wait_s
+            self._cmds.retry_action = action
+            self._say(f"{action} {why}; retry {n}/{c.command_retries} in {c.command_retry_wait_s:g} s")
             return
         if action == "land":
-            self._goto("landing", f"land {why}; gave up after {n} attempts, hovering (land by radio)")
+            self._say(f"land {why}; gave up after {n} attempts, hovering (land by radio)")  # still landing
             return
         self._land(now, f"{action} {why}; gave up after {n} attempts")
 
     # --- setpoints ------------------------------------------------------------------------------------------
     def _set_target(self, vx: float | None, vy: float | None, z: float | None, yaw: float | None, x: float | None = None, y: float | None = None) -> None:
-        self._target = {"vx": vx, "vy": vy, "x": x, "y": y, "z": z, "yaw": yaw}
+        self._stream.target = {"vx": vx, "vy": vy, "x": x, "y": y, "z": z, "yaw": yaw}
 
     def _apply(self, cmd: ControlCommand, now: float) -> None:
         """A control law's command through the safety limits into the target setpoint."""
@@ -953,23 +1007,23 @@ class FollowerCore:
         self._emit(now)
 
     def _emit(self, now: float) -> None:
-        if self._gap:
+        if self._gap.active:
             return  # no setpoint until a fresh vehicle state (see the module docstring)
-        t = self._target
+        t = self._stream.target
         yaw = t.get("yaw")
         if yaw is not None:
-            if self._yaw_emitted is None or self._last_emit_t is None:
-                self._yaw_emitted = yaw
+            if self._stream.yaw_emitted is None or self._stream.last_emit_t is None:
+                self._stream.yaw_emitted = yaw
             else:
-                dt = min(max(now - self._last_emit_t, 0.0), _YAW_DT_CAP_S)
-                self._yaw_emitted = limit_yaw_step(self._yaw_emitted, yaw, self.config.max_yaw_rate_rad_s * dt)
-            yaw = self._yaw_emitted
-        self._last_emit_t = now
+                dt = min(max(now - self._stream.last_emit_t, 0.0), _YAW_DT_CAP_S)
+                self._stream.yaw_emitted = limit_yaw_step(self._stream.yaw_emitted, yaw, self.config.max_yaw_rate_rad_s * dt)
+            yaw = self._stream.yaw_emitted
+        self._stream.last_emit_t = now
         sp = VehicleSetpoint(
             stamp=now, x_m=t.get("x"), y_m=t.get("y"), z_m=t.get("z"),
             vx_m_s=t.get("vx"), vy_m_s=t.get("vy"), yaw_rad=yaw, source="follower",
         )
-        self._last_sp = sp
+        self._stream.last_sp = sp
         self._out.setpoint = sp
 
     # --- status ---------------------------------------------------------------------------------------------
@@ -979,7 +1033,7 @@ class FollowerCore:
         if not (isinstance(cov, (tuple, list)) and len(cov) == 3 and all(_float_ok(e) for e in cov)):
             cov = None
         integral_speed = _float_or_none(d.integral_speed_m_s)
-        sp = self._last_sp if self._streaming and not self._gap else None
+        sp = self._stream.last_sp if self._stream.on and not self._gap.active else None
         age = self.measurement_age_s(now)
         vage = None if self.vehicle is None else now - self.vehicle.stamp
         return FollowerStatus(

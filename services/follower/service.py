@@ -7,7 +7,7 @@ tick, stamped with the tick's time: the simulated world paces itself on these st
 the samples in a bounded Inbox; one loop feeds the core in arrival order, with now = the service clock (wall or
 --clock sim).
 
-The inbox (issue 15.5) holds at most one UWB sample (the newest by stamp: a later-stamped one replaces it, an
+The inbox holds at most one UWB sample (the newest by stamp: a later-stamped one replaces it, an
 older-stamped one is dropped, either way counted) and one tick, and per other kind a bounded queue (its oldest dropped and counted when
 full), so a flood cannot build a backlog that the loop would then work through on stale times. Before a --clock
 sim follower has its first clock sample, operator controls wait (bounded, the newest kept) and are handled

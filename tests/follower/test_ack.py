@@ -1,4 +1,4 @@
-"""Operator acknowledgement, follower side (issue 13.3): each handled FollowerControl's id and what became of it
+"""Operator acknowledgement, follower side: each handled FollowerControl's id and what became of it
 ("accepted: ...", "ignored: ...", "refused: ...") are echoed in every following status; a --clock sim follower
 without a clock keeps controls (bounded, newest kept) and handles them once the clock starts."""
 

@@ -1,4 +1,4 @@
-"""Vehicle-state gaps (issue 13.4): after an outage or a clock jump the follower sends no setpoint until a fresh
+"""Vehicle-state gaps: after an outage or a clock jump the follower sends no setpoint until a fresh
 state, and a mode that left OFFBOARD meanwhile is the pilot's or PX4's decision, never offboard again.
 
 Against the simulated PX4 (sim/vehicle: its offboard-loss failsafe, and PX4's return to OFFBOARD by itself when
@@ -6,12 +6,9 @@ a stream resumes after a POSCTL failsafe) in lockstep, with a bus outage cut bet
 
 from __future__ import annotations
 
-import math
-
 import msgspec
 import pytest
 
-from schemas.vehicle import VehicleState
 from services.follower.core import FollowerCore
 from services.follower.inputs import StampSync
 from sim.scenarios import load_scenario
@@ -130,7 +127,7 @@ class Lockstep:
 
 # --- outages against the simulated PX4 -----------------------------------------------------------------------------
 def test_outage_past_px4s_failsafe_pilot_and_never_offboard_again():
-    """The issue's case: a 1.5 s outage mid-follow, PX4 (COM_OBL_RC_ACT 0) fails over to POSCTL; when the bus is
+    """A 1.5 s outage mid-follow, PX4 (COM_OBL_RC_ACT 0) fails over to POSCTL; when the bus is
     back the follower must not resume the stream, or PX4 would return to OFFBOARD by itself."""
     ls = Lockstep(px4={"COM_OBL_RC_ACT": 0})
     ls.follow_for(3.0)

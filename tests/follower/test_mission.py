@@ -7,6 +7,7 @@ import math
 import pytest
 
 from schemas.vehicle import VehicleSetpoint
+from services.follower.mission import MODES
 
 from .harness import Rig, follow_rig
 
@@ -452,7 +453,7 @@ def _rig_in(mode: str) -> Rig:
     return rig
 
 
-ALL_MODES = ["idle", "arming", "takeoff", "follow", "hover", "landing", "done", "pilot", "hold"]
+ALL_MODES = list(MODES)
 
 
 @pytest.mark.parametrize("mode", ALL_MODES)

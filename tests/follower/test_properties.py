@@ -13,7 +13,8 @@ from schemas.follower import FollowerControl
 from schemas.uwb import UwbMeasurement
 from schemas.vehicle import VehicleEvent, VehicleState
 from services.follower.config import load_preset
-from services.follower.core import MODES, FollowerCore
+from services.follower.core import FollowerCore
+from services.follower.mission import MODES
 
 CONFIG = load_preset("paper-sim").with_overrides({"max_speed_m_s": 2.0})
 floats = st.one_of(st.floats(-5.0, 5.0), st.sampled_from([float("nan"), float("inf"), 1e6]))

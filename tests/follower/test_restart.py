@@ -1,4 +1,4 @@
-"""Safe restarts (issue 12.5): a follower (re)started under a vehicle already in the air sends no arm and no
+"""Safe restarts: a follower (re)started under a vehicle already in the air sends no arm and no
 take-off, takes offboard only when the pilot has not taken over, follows from the current height, keeps the
 geofence centre at the take-off point (the vehicle's home), and never takes over with --auto-start."""
 

@@ -178,7 +178,7 @@ def test_bad_override_exits_2_naming_it(procs):
     assert p.returncode == 2 and "setting `config`" in err
 
 
-# --- the bounded inbox (issue 15.5) ---------------------------------------------------------------------------------
+# --- the bounded inbox ----------------------------------------------------------------------------------------------
 def test_inbox_keeps_the_newest_uwb_one_tick_and_bounded_queues_in_order():
     from services.follower.service import Inbox
 
