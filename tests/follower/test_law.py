@@ -48,19 +48,22 @@ def test_eq6_pid_with_stamp_dt_and_no_derivative_on_the_first_sample():
     v = _veh(z=0.0)  # dh = 0: rho* = rho
     # k=1: d = 1.0, I = 1.0, no derivative, integral over the nominal 0.1 s: 1.5 + 0.6 * 1.0 * 0.1 = 1.56
     out = c.on_measurement(MountedMeasurement(1.0, 1, 2.5, 0.0), v, 1.0)
-    assert out.status["range_error_m"] == pytest.approx(1.0)
-    assert out.status["speed_cmd_m_s"] == pytest.approx(1.56)
+    assert out.diagnostics.range_error_m == pytest.approx(1.0)
+    assert out.diagnostics.speed_cmd_m_s == pytest.approx(1.56)
+    # the same range measured and controlled on; the integral term Ki I dt = 0.6 * 1.0 * 0.1, in m/s
+    assert out.diagnostics.measured_planar_range_m == out.diagnostics.control_range_m == pytest.approx(2.5)
+    assert out.diagnostics.integral_speed_m_s == pytest.approx(0.06) and out.diagnostics.integral_sum_m == pytest.approx(1.0)
     # k=2 (dt 0.2): d = 0.5, I = 1.5: 0.75 + 0.3 (0.5 - 1.0) / 0.2 + 0.6 * 1.5 * 0.2 = 0.18
     out = c.on_measurement(MountedMeasurement(1.2, 2, 2.0, 0.0), v, 1.2)
-    assert out.status["integral_m_s"] == pytest.approx(1.5)
-    assert out.status["speed_cmd_m_s"] == pytest.approx(0.18)
+    assert out.diagnostics.integral_sum_m == pytest.approx(1.5)
+    assert out.diagnostics.speed_cmd_m_s == pytest.approx(0.18)
     # k=3 (dt 0.1): d = -0.2, I = 1.3: -0.3 + 0.3 (-0.7) / 0.1 + 0.6 * 1.3 * 0.1 = -2.322
     out = c.on_measurement(MountedMeasurement(1.3, 3, 1.3, 0.0), v, 1.3)
-    assert out.status["speed_cmd_m_s"] == pytest.approx(-2.322)
+    assert out.diagnostics.speed_cmd_m_s == pytest.approx(-2.322)
     # reset: the next sample is a first sample again
     c.reset()
     out = c.on_measurement(MountedMeasurement(1.4, 4, 2.5, 0.0), v, 1.4)
-    assert out.status["speed_cmd_m_s"] == pytest.approx(1.56)
+    assert out.diagnostics.speed_cmd_m_s == pytest.approx(1.56)
 
 
 def test_eqs7_8_velocity_along_bearing_yaw_setpoint_height_and_target_estimate():
@@ -68,14 +71,14 @@ def test_eqs7_8_velocity_along_bearing_yaw_setpoint_height_and_target_estimate()
     v = _veh(x=1.0, y=2.0, z=0.0, yaw=0.5)
     out = c.on_measurement(MountedMeasurement(1.0, 1, 2.5, 0.25), v, 1.0)
     # theta = 0.25 + 0.5 = 0.75; cos = 0.7316889, sin = 0.6816388; V_s = 1.56
-    assert out.status["theta_rad"] == pytest.approx(0.75)
+    assert out.diagnostics.theta_rad == pytest.approx(0.75)
     assert out.vx_m_s == pytest.approx(1.56 * 0.7316889)
     assert out.vy_m_s == pytest.approx(1.56 * 0.6816388)
     assert out.yaw_rad == pytest.approx(0.75)
     assert out.z_m == -2.0 and out.x_m is None and out.y_m is None
     # target = drone + rho* (cos, sin) theta = (1 + 2.5 * 0.7316889, 2 + 2.5 * 0.6816388)
-    assert out.status["target_x_m"] == pytest.approx(2.8292222)
-    assert out.status["target_y_m"] == pytest.approx(3.7040969)
+    assert out.diagnostics.target_x_m == pytest.approx(2.8292222)
+    assert out.diagnostics.target_y_m == pytest.approx(3.7040969)
 
 
 def test_eq8_bearing_wraps():
@@ -88,7 +91,7 @@ def test_eq8_bearing_wraps():
 def test_no_planar_range_holds_still():
     c = PaperController(load_preset("paper-sim"))
     out = c.on_measurement(MountedMeasurement(1.0, 1, 1.5, 0.2), _veh(z=-2.0, yaw=0.3), 1.0)  # rho 1.5 < dh 2.0
-    assert out.status["planar_range_m"] is None
+    assert out.diagnostics.measured_planar_range_m is None and out.diagnostics.control_range_m is None
     assert (out.vx_m_s, out.vy_m_s, out.z_m, out.yaw_rad) == (0.0, 0.0, -2.0, 0.3)
 
 
@@ -97,21 +100,21 @@ def test_real_node_integral_latch():
     v = _veh(z=-0.21)  # dh = 0.21 + 0.24 - 0.45 = 0
     # d = 0.3: the latch is still off -> I = 0: V = 2.5 * 0.3 = 0.75
     out = c.on_measurement(MountedMeasurement(0.0, 1, 1.5, 0.0), v, 0.0)
-    assert out.status["integral_m_s"] == 0.0 and out.status["speed_cmd_m_s"] == pytest.approx(0.75)
+    assert out.diagnostics.integral_sum_m == 0.0 and out.diagnostics.speed_cmd_m_s == pytest.approx(0.75)
     # d = 0.04 <= 0.05: latched on, I = 0.04: 0.1 + 0.4 (0.04 - 0.3) / 0.1 + 2.0 * 0.04 * 0.1 = -0.932
     out = c.on_measurement(MountedMeasurement(0.1, 2, 1.24, 0.0), v, 0.1)
-    assert out.status["integral_m_s"] == pytest.approx(0.04) and out.status["speed_cmd_m_s"] == pytest.approx(-0.932)
+    assert out.diagnostics.integral_sum_m == pytest.approx(0.04) and out.diagnostics.speed_cmd_m_s == pytest.approx(-0.932)
     # d = 0.2: stays on, I = 0.24: 0.5 + 0.4 * 0.16 / 0.1 + 2.0 * 0.24 * 0.1 = 1.188
     out = c.on_measurement(MountedMeasurement(0.2, 3, 1.4, 0.0), v, 0.2)
-    assert out.status["integral_m_s"] == pytest.approx(0.24) and out.status["speed_cmd_m_s"] == pytest.approx(1.188)
+    assert out.diagnostics.integral_sum_m == pytest.approx(0.24) and out.diagnostics.speed_cmd_m_s == pytest.approx(1.188)
     out = c.on_measurement(MountedMeasurement(0.3, 4, 2.2, 0.0), v, 0.3)  # d = 1.0 far outside the latch
-    assert out.status["integral_m_s"] == pytest.approx(1.24)
+    assert out.diagnostics.integral_sum_m == pytest.approx(1.24)
 
 
 def test_real_node_heading_every_third_step():
     c = PaperController(load_preset("paper-real"))
     v = _veh(z=-0.21, yaw=0.2)
-    thetas = [c.on_measurement(MountedMeasurement(0.1 * k, k, 2.0, 0.3), v, 0.1 * k).status["theta_rad"] for k in range(6)]
+    thetas = [c.on_measurement(MountedMeasurement(0.1 * k, k, 2.0, 0.3), v, 0.1 * k).diagnostics.theta_rad for k in range(6)]
     assert thetas == pytest.approx([0.5, 0.2, 0.2, 0.5, 0.2, 0.2])
 
 
@@ -141,8 +144,8 @@ def test_calibration_file_corrects_range_and_antenna_angle(tmp_path):
     c = PaperController(cfg)
     # body AoA 0.5 = -1 * antenna + 0.2 -> antenna -0.3; corrected -0.25 -> body 0.45; range 2.6 -> 2.5
     out = c.on_measurement(MountedMeasurement(1.0, 1, 2.6, 0.5), _veh(z=0.0), 1.0)
-    assert out.status["planar_range_m"] == pytest.approx(2.5)
-    assert out.status["aoa_rad"] == pytest.approx(0.45)
+    assert out.diagnostics.measured_planar_range_m == pytest.approx(2.5)
+    assert out.diagnostics.aoa_rad == pytest.approx(0.45)
     with pytest.raises(ValueError, match="missing.json"):
         PaperController(cfg.with_overrides({"calibration_file": str(tmp_path / "missing.json")}))
 

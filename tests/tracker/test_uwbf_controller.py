@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from schemas.vehicle import VehicleState
 from services.follower.config import load_preset
@@ -53,8 +54,8 @@ def test_far_static_target_approach_and_face_it():
     u = np.array([4.0, 1.0]) / math.hypot(4.0, 1.0)
     assert v @ u > 0.5 and abs(u[0] * v[1] - u[1] * v[0]) < 0.15 * np.linalg.norm(v)  # toward the target
     assert abs(cmd.yaw_rad - math.atan2(1.0, 4.0)) < math.radians(2)
-    assert abs(cmd.status["target_x_m"] - 4.0) < 0.05 and abs(cmd.status["target_y_m"] - 1.0) < 0.05
-    assert cmd.status["range_error_m"] > 2.0
+    assert abs(cmd.diagnostics.target_x_m - 4.0) < 0.05 and abs(cmd.diagnostics.target_y_m - 1.0) < 0.05
+    assert cmd.diagnostics.range_error_m > 2.0
     assert cmd.z_m == -2.0
     assert np.hypot(*v) <= c.config.max_speed_m_s + 1e-9
 
@@ -79,18 +80,39 @@ def test_moving_target_gets_feed_forward_and_tick_predicts():
         t = 0.1 * k
         drone = (1.0 * t, 0.0)
         cmd = c.on_measurement(meas(t, walk(t), drone, 0.0, k), state(*drone, vx=1.0, t=t), t)
-    assert abs(cmd.status["target_vx_m_s"] - 1.0) < 0.15
+    assert abs(cmd.diagnostics.target_vx_m_s - 1.0) < 0.15
     assert 0.8 < cmd.vx_m_s < 1.3  # mostly feed-forward: the range error is ~0
-    assert abs(cmd.status["range_error_m"]) < 0.1
+    assert abs(cmd.diagnostics.range_error_m) < 0.1
     # a dropout: on_tick keeps predicting the target forward
     t_last = 5.9
     tick = c.on_tick(state(1.0 * t_last, 0.0, vx=1.0, t=t_last + 0.5), t_last + 0.5)
     assert tick is not None
     assert 0.4 < tick.vx_m_s < 2.0  # still following (feed-forward weighted down as the prediction ages)
-    assert abs(tick.status["target_x_m"] - walk(t_last)[0]) < 0.1  # status: the estimate at the last sample
+    assert abs(tick.diagnostics.target_x_m - walk(t_last)[0]) < 0.1  # diagnostics: the estimate at the last sample
     pos, _, cov = c.tracker.estimate(t_last + 0.5)  # the prediction the law used, with a grown covariance
     assert abs(pos[0] - walk(t_last + 0.5)[0]) < 0.15
-    assert cov[0, 0] > cmd.status["target_cov_m2"][0]
+    assert cov[0, 0] > cmd.diagnostics.target_cov_m2[0]
+
+
+def test_diagnostics_keep_the_measured_and_the_controlled_range_apart():
+    """measured_planar_range_m is eq. 3 of the sample; control_range_m the tracker's predicted distance (the
+    bubble's); the angle only on measurement steps; the speed signed along the heading; the integrals' speed."""
+    c = make_controller("uwbf", cfg(radial_ki=1.0))
+    cmd = feed(c, lambda t: (4.0, 0.0), (0.0, 0.0), 0.0, 30)
+    d = cmd.diagnostics
+    assert d.measured_planar_range_m == pytest.approx(4.0, abs=1e-9)  # exact sample: sqrt(rho^2 - 2^2)
+    assert d.control_range_m == pytest.approx(4.0, abs=0.05)
+    assert d.range_error_m == pytest.approx(d.control_range_m - 1.5)
+    assert d.aoa_rad == pytest.approx(0.0, abs=1e-12) and d.theta_rad == pytest.approx(0.0, abs=math.radians(3))
+    assert d.speed_cmd_m_s == pytest.approx(cmd.vx_m_s * math.cos(d.theta_rad) + cmd.vy_m_s * math.sin(d.theta_rad))
+    assert d.speed_cmd_m_s > 0 and d.integral_speed_m_s > 0 and d.integral_sum_m is None
+    # a tick after the drone moved 1 m closer: the controlled range follows, the measured one is the last sample's
+    tick = c.on_tick(state(x=1.0, t=2.95), 2.95).diagnostics
+    assert tick.aoa_rad is None and tick.measured_planar_range_m == d.measured_planar_range_m
+    assert tick.control_range_m == pytest.approx(3.0, abs=0.05)
+    # too close, facing the target: the command backs off, a negative speed along the heading
+    close = feed(make_controller("uwbf", cfg()), lambda t: (1.0, 0.0), (0.0, 0.0), 0.0, 30)
+    assert close.vx_m_s < 0 and close.diagnostics.speed_cmd_m_s < 0
 
 
 def test_acceleration_limited():

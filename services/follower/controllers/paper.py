@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from schemas.vehicle import VehicleState
 from services.follower.config import FollowerConfig
 from services.follower.controllers import law_params, load_calibration
-from services.follower.controllers.base import ControlCommand, MountedMeasurement
+from services.follower.controllers.base import ControlCommand, ControllerDiagnostics, MountedMeasurement
 # eq. 3 and the angle wrap live in services.geometry; safety.py, inputs.py and tests import them from here still
 from services.geometry import antenna_height_above_tag_m, planar_range_m, wrap_pi
 
@@ -93,12 +93,11 @@ class PaperController:
         range_m, aoa_rad = self._corrected(m)
         dh = antenna_height_above_tag_m(vehicle.z_m, c.antenna_height_m, c.tag_height_m)
         rho = planar_range_m(range_m, dh)
-        status: dict = {"aoa_rad": aoa_rad, "z_cmd_m": z_cmd}
         bearing = None if aoa_rad is None else wrap_pi(aoa_rad + yaw)  # eq. 8 with the measured angle
         if rho is None:
             # the tag is (nearly) below the antenna: no planar range; hold still, keep the heading
-            status.update(planar_range_m=None, theta_rad=bearing, speed_cmd_m_s=0.0, integral_m_s=self._integral_m)
-            return ControlCommand(vx_m_s=0.0, vy_m_s=0.0, z_m=z_cmd, yaw_rad=yaw, status=status)
+            diag = ControllerDiagnostics(aoa_rad=aoa_rad, theta_rad=bearing, speed_cmd_m_s=0.0, integral_sum_m=self._integral_m)
+            return ControlCommand(vx_m_s=0.0, vy_m_s=0.0, z_m=z_cmd, yaw_rad=yaw, diagnostics=diag)
         d = rho - p.following_distance_m
         dt = None if self._stamp_prev is None else m.stamp - self._stamp_prev
         if dt is not None and dt <= 0.0:
@@ -107,7 +106,8 @@ class PaperController:
             self._integral_on = True  # the real node: switched on once, kept on
         if self._integral_on:
             self._integral_m += d
-        v_s = pid_speed_m_s(p.kp, p.kd, p.ki, d, self._d_prev, self._integral_m, dt, dt if dt is not None else p.nominal_dt_s)
+        integral_dt = dt if dt is not None else p.nominal_dt_s
+        v_s = pid_speed_m_s(p.kp, p.kd, p.ki, d, self._d_prev, self._integral_m, dt, integral_dt)
         use_aoa = bearing is not None and self._steps % p.heading_every_n == 0
         theta = bearing if use_aoa else wrap_pi(yaw)
         self._steps += 1
@@ -115,14 +115,16 @@ class PaperController:
         self._stamp_prev = m.stamp
         vx = v_s * math.cos(theta)
         vy = v_s * math.sin(theta)
-        status.update(
-            planar_range_m=rho,
+        diag = ControllerDiagnostics(
+            measured_planar_range_m=rho,
+            control_range_m=rho,
             range_error_m=d,
+            aoa_rad=aoa_rad,
             theta_rad=theta,
+            target_x_m=None if bearing is None else vehicle.x_m + rho * math.cos(bearing),
+            target_y_m=None if bearing is None else vehicle.y_m + rho * math.sin(bearing),
             speed_cmd_m_s=v_s,
-            integral_m_s=self._integral_m,
+            integral_speed_m_s=abs(p.ki * self._integral_m * integral_dt),  # the integral term of eq. 6
+            integral_sum_m=self._integral_m,
         )
-        if bearing is not None:
-            status["target_x_m"] = vehicle.x_m + rho * math.cos(bearing)
-            status["target_y_m"] = vehicle.y_m + rho * math.sin(bearing)
-        return ControlCommand(vx_m_s=vx, vy_m_s=vy, z_m=z_cmd, yaw_rad=theta, status=status)
+        return ControlCommand(vx_m_s=vx, vy_m_s=vy, z_m=z_cmd, yaw_rad=theta, diagnostics=diag)

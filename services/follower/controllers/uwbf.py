@@ -56,7 +56,7 @@ import numpy as np
 from schemas.vehicle import VehicleState
 from services.follower.config import FollowerConfig
 from services.follower.controllers import law_params, load_calibration
-from services.follower.controllers.base import ControlCommand, MountedMeasurement
+from services.follower.controllers.base import ControlCommand, ControllerDiagnostics, MountedMeasurement
 from services.follower.filters import LowPass, ReversalDetector, ScalarIntegrator, SlewLimiter, VectorIntegrator
 from services.follower.tracker import TargetTracker, params_from_config
 from services.geometry import antenna_height_above_tag_m, planar_range_m, wrap_pi
@@ -140,10 +140,7 @@ class UwbfController:
         self._rho_meas = planar_range_m(r, dh)
         self._rho_stamp = m.stamp
         self._update_tracker(m, vehicle)
-        cmd = self._command(vehicle, now)
-        if cmd is not None:
-            cmd.status["aoa_rad"] = m.aoa_rad
-        return cmd
+        return self._command(vehicle, now, m.aoa_rad)
 
     def observe(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> None:
         """During the take-off: the tracker runs on the sample (the law's memory stays untouched), so the target
@@ -159,7 +156,8 @@ class UwbfController:
         return self._command(vehicle, now)
 
     # --------------------------------------------------------------------------------------------------
-    def _command(self, vehicle: VehicleState, now: float) -> ControlCommand | None:
+    def _command(self, vehicle: VehicleState, now: float, aoa_rad: float | None = None) -> ControlCommand | None:
+        """One command from the tracker's prediction at ``now``; ``aoa_rad``: the new sample's angle (None on ticks)."""
         est = self.tracker.estimate(now)
         if est is None:
             return None
@@ -195,7 +193,7 @@ class UwbfController:
             v = v_ff + v_pd + self._integral.output()
         v = self._limited(v, u, dist, dt)
         self._t_prev = now
-        return self._output(v, vehicle, rel, dist, p_t, v_t, cov)
+        return self._output(v, vehicle, rel, dist, u, (p_t, v_t, cov), aoa_rad)
 
     def _standoff_direction(self, u: np.ndarray, v_t: np.ndarray, speed_t: float) -> np.ndarray:
         """The line of sight u, blended toward "behind the target's velocity" when it walks fast and surely
@@ -255,12 +253,13 @@ class UwbfController:
             v = v * (p.max_speed_m_s / s)
         return self._slew.step(v, dt)
 
-    def _output(self, v: np.ndarray, vehicle: VehicleState, rel: np.ndarray, dist: float, p_t, v_t, cov) -> ControlCommand:
+    def _output(self, v: np.ndarray, vehicle: VehicleState, rel: np.ndarray, dist: float, u: np.ndarray, predicted, aoa_rad: float | None) -> ControlCommand:
+        """The command: velocity ``v``, the heading toward the tracked target, the law's diagnostics."""
         p = self.params
-        # status: the filtered estimate at the latest measurement's stamp (FollowerStatus.measurement_age_s
+        # diagnostics: the filtered estimate at the latest measurement's stamp (FollowerStatus.measurement_age_s
         # says how old it is; the evaluation judges it against the truth then); control uses the prediction
         at_meas = self.tracker.estimate()
-        p_rep, v_rep, cov_rep = at_meas if at_meas is not None else (p_t, v_t, cov)
+        p_rep, v_rep, cov_rep = at_meas if at_meas is not None else predicted
         bearing = math.atan2(-rel[1], -rel[0]) if dist > p.yaw_min_distance_m else vehicle.yaw_rad
         # a dead band on the heading: small bearing errors are left to the next sample (damps the loop
         # heading -> measurement timing -> estimate -> heading)
@@ -268,20 +267,24 @@ class UwbfController:
             bearing = vehicle.yaw_rad
         # the estimate is published once it rests on a few samples (right after a (re)start it rests on one)
         report = self.tracker.updates_since_init >= p.report_after_updates
-        status = {
-            "planar_range_m": dist,
-            "range_error_m": dist - p.following_distance_m,
-            "theta_rad": bearing,
-            "target_x_m": float(p_rep[0]) if report else None,
-            "target_y_m": float(p_rep[1]) if report else None,
-            "target_cov_m2": (float(cov_rep[0, 0]), float(cov_rep[0, 1]), float(cov_rep[1, 1])),
-            "target_vx_m_s": float(v_rep[0]),
-            "target_vy_m_s": float(v_rep[1]),
-            "speed_cmd_m_s": float(np.hypot(v[0], v[1])),
-            "integral_m_s": float(np.hypot(*self._integral.output())),
-            "z_cmd_m": -p.flight_height_m,
-        }
-        return ControlCommand(vx_m_s=float(v[0]), vy_m_s=float(v[1]), z_m=-p.flight_height_m, yaw_rad=bearing, status=status)
+        integral = self._integral.output()
+        if self._radial is not None:
+            integral = integral + self._radial.output() * u
+        diag = ControllerDiagnostics(
+            measured_planar_range_m=self._rho_meas,
+            control_range_m=dist,
+            range_error_m=dist - p.following_distance_m,
+            aoa_rad=aoa_rad,
+            theta_rad=bearing,
+            target_x_m=float(p_rep[0]) if report else None,
+            target_y_m=float(p_rep[1]) if report else None,
+            target_cov_m2=(float(cov_rep[0, 0]), float(cov_rep[0, 1]), float(cov_rep[1, 1])),
+            target_vx_m_s=float(v_rep[0]),
+            target_vy_m_s=float(v_rep[1]),
+            speed_cmd_m_s=float(v[0] * math.cos(bearing) + v[1] * math.sin(bearing)),  # along the heading
+            integral_speed_m_s=float(np.hypot(integral[0], integral[1])),
+        )
+        return ControlCommand(vx_m_s=float(v[0]), vy_m_s=float(v[1]), z_m=-p.flight_height_m, yaw_rad=bearing, diagnostics=diag)
 
 
 # the private names core.py imported (now services.follower.tracker.params_from_config and
