@@ -23,6 +23,7 @@ import time
 import timeit
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import zenoh
 
@@ -106,22 +107,27 @@ def _round_trip(send, arrivals: _Arrivals, ident) -> list[float]:
 
 
 def layer_costs_us(n: int = 20000) -> dict:
-    """The Bus's per-sample work, timed in-process (best of 5): what a round trip adds to plain Zenoh."""
+    """The Bus's per-sample work, timed in-process (best of 5, us): what a round trip adds to plain Zenoh."""
     msg = _sample(1)
     enc = encoding_for(UwbMeasurement)
     payload = encode(msg)
+    json_encoder, json_decoder = msgspec.json.Encoder(), msgspec.json.Decoder(UwbMeasurement)
 
     def best(f) -> float:
         return round(min(timeit.repeat(f, number=n, repeat=5)) / n * 1e6, 2)
 
     out = {
         "validate": best(msg.validate),
+        "JSON encode (msgspec)": best(lambda: json_encoder.encode(msg)),
+        "JSON decode (msgspec)": best(lambda: json_decoder.decode(payload)),
         "encode (validate + JSON)": best(lambda: encode(msg)),
-        "decode (JSON + validate)": best(lambda: decode(payload, enc, expected=UwbMeasurement)),
+        "decode (encoding string, JSON, validate)": best(lambda: decode(payload, enc, expected=UwbMeasurement)),
+        "copies (payload to bytes, bytes to Zenoh)": best(lambda: zenoh.ZBytes(zenoh.ZBytes(payload).to_bytes())),
         "make the message": best(lambda: _sample(1)),
     }
-    out["per round trip (2 encodes, 2 decodes, 1 message)"] = round(
-        2 * out["encode (validate + JSON)"] + 2 * out["decode (JSON + validate)"] + out["make the message"], 1)
+    out["per round trip (2 encodes, 2 decodes, 2 copies, 1 message)"] = round(
+        2 * out["encode (validate + JSON)"] + 2 * out["decode (encoding string, JSON, validate)"]
+        + 2 * out["copies (payload to bytes, bytes to Zenoh)"] + out["make the message"], 1)
     return out
 
 
@@ -170,12 +176,17 @@ def run(n_rtt: int, n_burst: int) -> dict:
     finally:
         stop_process_groups((echo, router))
     ratio = round(_p(bus_rtt, 50) / _p(plain_rtt, 50), 2) if bus_rtt and plain_rtt else None
+    costs = layer_costs_us()
+    gap = round(_p(bus_rtt, 50) - _p(plain_rtt, 50), 1) if bus_rtt and plain_rtt else None
     return {
         "round_trip_us": {"p50": _p(bus_rtt, 50), "p99": _p(bus_rtt, 99), "n": len(bus_rtt), "lost": n_rtt - len(bus_rtt)},
         "plain_zenoh_round_trip_us": {"p50": _p(plain_rtt, 50), "p99": _p(plain_rtt, 99), "n": len(plain_rtt), "lost": n_rtt - len(plain_rtt)},
         "ratio_p50": ratio,
         "goal_ratio": GOAL_RATIO,
-        "layer_costs_us": layer_costs_us(),
+        "layer_costs_us": costs,
+        # the medians' difference less the Bus's own work: waiting on threads, the host's scheduling
+        "gap_us": gap,
+        "gap_not_in_layer_costs_us": None if gap is None else round(gap - costs["per round trip (2 encodes, 2 decodes, 2 copies, 1 message)"], 1),
         "throughput": throughput,
         "payload_bytes": len(plain_payloads[0]),
         "path": "process A -> router -> process B (Bus: decode+validate+encode; plain: the payload as is) -> router -> process A, JSON",
@@ -236,7 +247,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  plain Zenoh: p50 {z['p50']} us, p99 {z['p99']} us (n={z['n']}, lost {z['lost']})")
         ok = result["ratio_p50"] is not None and result["ratio_p50"] <= GOAL_RATIO
         print(f"  ratio of the medians: {result['ratio_p50']}x (goal <= {GOAL_RATIO}x: {'ok' if ok else 'OVER'})")
-        print("the Bus's own work, in-process (us): " + ", ".join(f"{k} {v}" for k, v in result["layer_costs_us"].items()))
+        print(f"  the medians differ by {result['gap_us']} us; the Bus's own work per round trip, timed in-process (us):")
+        for k, v in result["layer_costs_us"].items():
+            print(f"    {k:<62} {v:7.2f}")
+        print(f"    {'the rest (threads, scheduling; the difference less the above)':<62} {result['gap_not_in_layer_costs_us']:7.1f}")
         print(f"throughput: published {t['publish_rate_msg_s']} msg/s; echoed {t['echoed']}/{t['sent']} at {t['round_trip_rate_msg_s']} msg/s sustained")
     return 0
 
