@@ -281,6 +281,7 @@ def test_every_registered_controller_builds_from_every_preset_and_keeps_the_prot
 
 
 def test_an_unknown_controller_is_refused_naming_the_choices():
-    with pytest.raises(ValueError, match="unknown controller 'pid'.*paper, uwbf"):
+    with pytest.raises(ValueError, match="unknown controller 'pid'") as err:
         make_controller("pid", load_preset("paper-sim"))
-    assert CONTROLLERS.choices() == "paper | uwbf"
+    assert {"paper", "uwbf"} <= set(CONTROLLERS.names())
+    assert all(name in str(err.value) for name in CONTROLLERS.names())
