@@ -8,10 +8,11 @@ ScenarioError naming the key (the CLIs turn it into exit status 2).
 from __future__ import annotations
 
 import copy
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
+
+from services.runtime.config import read_toml
 
 HERE = Path(__file__).resolve().parent
 SENSOR_MODELS = ("gaussian", "firmware", "measured")
@@ -111,12 +112,9 @@ def _sensor_override(table: dict, sensor: str) -> dict:
 
 def _read_toml(p: Path) -> dict:
     try:
-        with open(p, "rb") as fh:
-            return tomllib.load(fh)
-    except OSError as exc:
-        raise ScenarioError(f"cannot read scenario {p}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p} is not valid TOML: {exc}") from None
+        return read_toml(p, f"scenario {p}")
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
 
 
 def _check_sensor(tbl: dict, where: str) -> None:

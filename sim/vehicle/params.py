@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-ESTIMATE_GRADES = ("mocap", "gps", "px4-sitl")  # px4-sitl: gps with the fit of sim/vehicle/px4_sitl.py
+ESTIMATE_GRADES = ("mocap", "gps", "px4-sitl")  # px4-sitl: gps with the fit of sim/vehicle/px4_sitl_grade.py
 
 
 def default_px4_params() -> dict[str, float | int]:
@@ -203,8 +203,8 @@ class VehicleParams:
         names = {f.name: f for f in fields(cls)}
         kw: dict[str, Any] = {}
         if cfg.get("estimate") == "px4-sitl":
-            # the estimate fitted to real PX4 SITL (sim/vehicle/px4_sitl.py); the table's own keys override it
-            from sim.vehicle.px4_sitl import PX4_SITL_VEHICLE
+            # the estimate fitted to real PX4 SITL (sim/vehicle/px4_sitl_grade.py); the table's own keys override it
+            from sim.vehicle.px4_sitl_grade import PX4_SITL_VEHICLE
 
             cfg = {**PX4_SITL_VEHICLE, **cfg}
         for k, v in list(cfg.items()) + [(k, v) for k, v in sub.items()]:
