@@ -11,7 +11,18 @@
 # `docker compose --profile devices up sim-devices`: the device-level simulation (emulated Qorvo pty,
 # MAVLink vehicle and QTM server with the real drivers, 1x wall clock) in one container.
 # Settings: BASE_IMAGE (build), UWBF_SCENARIO (paper-sim), UWBF_SPEED (1), UWBF_VIEWER_SAVE (empty: no .rrd),
-# WEB_PORT (9090), GRPC_PORT (9876; the link's ?url= names it, so publish it on the same port).
+# WEB_PORT (9090), GRPC_PORT (9876; the link's ?url= names it, so publish it on the same port),
+# UWBF_VEHICLES (1; the simulated vehicles uav1..uavN), UWBF_VEHICLE (uav1; the vehicle a follower container drives).
+#
+# Several vehicles, as `uwbf sim --vehicles N` (each its own target 6 m east of the previous one, one world, one
+# clock; the world starts once every follower is up; `run` writes run/uavK/ and run/fleet.json): one follower
+# container per vehicle, started with its vehicle's name (the world waits for all of them):
+#   export UWBF_VEHICLES=3
+#   docker compose up -d router viewer follower                                  # follower of uav1
+#   for k in 2 3; do docker compose run -d --no-deps -e UWBF_VEHICLE=uav$k follower; done
+#   docker compose up --no-deps --exit-code-from run run sim-world               # exit 1: a vehicle did not follow
+#   docker compose down --remove-orphans                                         # the extra followers too
+# (`--scale follower=N` cannot work: every replica would claim the same vehicle and all but one refuse to start.)
 # Only Compose file format 3.x features (no `!reset`, no depends_on conditions): start order does not matter
 # for Zenoh sessions (they retry until the router is up).
 version: "3.9"
@@ -49,7 +60,7 @@ services:
   run:
     <<: *uwbf
     command: ["sim", "--attach", "tcp/router:7447", "--scenario", "${UWBF_SCENARIO:-paper-sim}", "--speed", "${UWBF_SPEED:-1}",
-              "--out", "/recordings/run"]
+              "--vehicles", "${UWBF_VEHICLES:-1}", "--out", "/recordings/run"]
     volumes:
       - recordings:/recordings
     depends_on: [router]
@@ -67,12 +78,13 @@ services:
     command:
       - >-
         until uwbf-healthcheck --connect tcp/router:7447 launcher >/dev/null 2>&1; do sleep 1; done;
-        args=$$(uwbf sim --scenario "$$UWBF_SCENARIO" --speed "$$UWBF_SPEED" --print-args sim-world) && eval "set -- $$args" &&
-        exec uwbf sim-world --connect tcp/router:7447 --clock sim "$$@"
+        args=$$(uwbf sim --scenario "$$UWBF_SCENARIO" --speed "$$UWBF_SPEED" --vehicles "$$UWBF_VEHICLES" --print-args sim-world) &&
+        eval "set -- $$args" && exec uwbf sim-world --connect tcp/router:7447 --clock sim "$$@"
     environment:
       ZENOH_CONFIG: /etc/uwbf/zenoh/compose-client.json5
       UWBF_SCENARIO: "${UWBF_SCENARIO:-paper-sim}"
       UWBF_SPEED: "${UWBF_SPEED:-1}"
+      UWBF_VEHICLES: "${UWBF_VEHICLES:-1}"
     depends_on: [router]
     healthcheck:
       test: ["CMD", "uwbf-healthcheck", "--connect", "tcp/router:7447", "sim-world"]
@@ -84,14 +96,17 @@ services:
   follower:
     <<: *uwbf
     # the scenario's preset, controller and [follower] settings (geofence, tracker, ...), as `uwbf sim` gives them
+    # (with several vehicles also the drone-to-drone guard); the vehicle from UWBF_VEHICLE (CommonSettings reads it)
     entrypoint: ["sh", "-c"]
     command:
       - >-
-        args=$$(uwbf sim --scenario "$$UWBF_SCENARIO" --print-args follower) && eval "set -- $$args" &&
+        args=$$(uwbf sim --scenario "$$UWBF_SCENARIO" --vehicles "$$UWBF_VEHICLES" --print-args follower) && eval "set -- $$args" &&
         exec uwbf follower --connect tcp/router:7447 "$$@"
     environment:
       ZENOH_CONFIG: /etc/uwbf/zenoh/compose-client.json5
       UWBF_SCENARIO: "${UWBF_SCENARIO:-paper-sim}"
+      UWBF_VEHICLES: "${UWBF_VEHICLES:-1}"
+      UWBF_VEHICLE: "${UWBF_VEHICLE:-uav1}"
     depends_on: [router]
     healthcheck:
       test: ["CMD", "uwbf-healthcheck", "--connect", "tcp/router:7447", "follower"]

@@ -69,3 +69,38 @@ def test_a_fleet_is_bus_level_only_and_print_args_gives_the_fleet(tmp_path):
     assert fol.returncode == 0 and fol.stdout.split()[-1] == "--peers", fol.stdout
     one = subprocess.run(uwbf_cmd("sim", "--print-args", "follower"), capture_output=True, text=True, timeout=60, cwd=REPO)
     assert "--peers" not in one.stdout and "--vehicles" not in one.stdout
+
+
+def test_attach_judges_a_fleet_started_as_docker_compose_does(procs, router, tmp_path):
+    """The compose route of several vehicles without Docker: sim-world and one follower per vehicle started with
+    the arguments `uwbf sim --vehicles 2 --print-args` gives, the second follower named by UWBF_VEHICLE as its
+    container is; `uwbf sim --attach --vehicles 2` records and judges both."""
+    import shlex
+
+    import zenoh
+
+    from tests.sim.test_launcher import _client
+    from tests.conftest import wait_for
+
+    base = ("--scenario", "paper-sim", "--speed", "5", "--duration-s", "30", "--vehicles", "2")
+
+    def print_args(service: str) -> list[str]:
+        r = subprocess.run(uwbf_cmd("sim", *base, "--print-args", service), capture_output=True, text=True, timeout=60, cwd=REPO)
+        assert r.returncode == 0, r.stderr
+        return shlex.split(r.stdout)
+
+    out = tmp_path / "run"
+    judge = procs.uwbf("sim", "--attach", router, *base, "--out", str(out), "--no-figures", "--json", "--quiet")
+    with zenoh.open(_client(router)) as z:
+        wait_for(lambda: any(r.ok is not None for r in z.liveliness().get("uwbf/uav1/alive/launcher", timeout=0.5)), 60, interval_s=0.5,
+                 what="uwbf sim --attach to be up")
+    fol = print_args("follower")
+    procs.uwbf("follower", "--connect", router, *fol)
+    procs.uwbf("follower", "--connect", router, *fol, env={"UWBF_VEHICLE": "uav2"})
+    procs.uwbf("sim-world", "--connect", router, *print_args("sim-world"))
+    stdout, stderr = judge.communicate(timeout=300)
+    assert judge.returncode == 0, stderr[-3000:]
+    doc = json.loads(stdout.strip().splitlines()[-1])
+    assert doc["completed"] and [r["followed"] for r in doc["rows"]] == [True, True], doc["rows"]
+    assert doc["separation"]["min_drone_separation_m"] > 1.0
+    assert (out / "uav1" / "metrics.json").is_file() and (out / "uav2" / "metrics.json").is_file()

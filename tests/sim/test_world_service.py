@@ -167,7 +167,7 @@ def test_follower_watch_bounds_only_a_known_follower():
     """Pure: alive alone does not bound the world; a sample after the token does; any token change forgets it."""
     from types import SimpleNamespace
 
-    from sim.world_service import FollowerWatch
+    from sim.lead import FollowerWatch
 
     w = FollowerWatch(nudge_s=0.0)
     stamp = lambda t: w.on_stamp(SimpleNamespace(msg=SimpleNamespace(stamp=t)))  # noqa: E731
