@@ -4,17 +4,22 @@ parameter values and setpoint type masks each with their own code: here the two 
 from __future__ import annotations
 
 import math
+import os
 import struct
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from schemas.vehicle import VehicleSetpoint
-from services.px4_gateway.modes import MODE_NAMES, custom_mode_of, decode_custom_mode, split_custom_mode
-from services.px4_gateway.params import decode_param_value, encode_param_value
-from services.px4_gateway.setpoints import SetpointLimits, check_setpoint, position_target_args, type_mask
-from sim.devices import px4_wire as W
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+
+from schemas.vehicle import VehicleSetpoint  # noqa: E402
+from services.px4_gateway.modes import MODE_NAMES, custom_mode_of, decode_custom_mode, encode_mode, split_custom_mode  # noqa: E402
+from services.px4_gateway.params import decode_param_value, encode_param_value  # noqa: E402
+from services.px4_gateway.setpoints import SetpointLimits, check_setpoint, position_target_args, type_mask  # noqa: E402
+from sim.devices import px4_wire as W  # noqa: E402
 
 FIELDS = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "yaw_rad", "yaw_rate_rad_s")
 
@@ -40,6 +45,25 @@ def test_reference_custom_modes(name, value):
     """shared/reference/px4-mavlink.md's values, read from a real PX4 SIH session."""
     assert custom_mode_of(name) == value
     assert W.custom_mode(*next(k for k, v in W.PX4_MODES.items() if v == name)) == value
+
+
+def test_pymavlink_s_px4_mode_numbers_agree_with_both():
+    """A third source: the PX4 custom-mode numbers pymavlink's mavutil carries."""
+    m = mavutil
+    auto = m.PX4_CUSTOM_MAIN_MODE_AUTO
+    cases = [("MANUAL", m.PX4_CUSTOM_MAIN_MODE_MANUAL, 0), ("ALTCTL", m.PX4_CUSTOM_MAIN_MODE_ALTCTL, 0),
+             ("POSCTL", m.PX4_CUSTOM_MAIN_MODE_POSCTL, 0), ("ACRO", m.PX4_CUSTOM_MAIN_MODE_ACRO, 0),
+             ("OFFBOARD", m.PX4_CUSTOM_MAIN_MODE_OFFBOARD, 0), ("STABILIZED", m.PX4_CUSTOM_MAIN_MODE_STABILIZED, 0),
+             ("RATTITUDE", m.PX4_CUSTOM_MAIN_MODE_RATTITUDE, 0), ("AUTO.READY", auto, m.PX4_CUSTOM_SUB_MODE_AUTO_READY),
+             ("AUTO.TAKEOFF", auto, m.PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF), ("AUTO.LOITER", auto, m.PX4_CUSTOM_SUB_MODE_AUTO_LOITER),
+             ("AUTO.MISSION", auto, m.PX4_CUSTOM_SUB_MODE_AUTO_MISSION), ("AUTO.RTL", auto, m.PX4_CUSTOM_SUB_MODE_AUTO_RTL),
+             ("AUTO.LAND", auto, m.PX4_CUSTOM_SUB_MODE_AUTO_LAND), ("AUTO.FOLLOW_TARGET", auto, m.PX4_CUSTOM_SUB_MODE_AUTO_FOLLOW_TARGET)]
+    for name, main, sub in cases:
+        assert W.mode_name(main, sub) == name
+        assert encode_mode(name) == (main, sub)
+    assert (W.MAIN_AUTO, W.SUB_TAKEOFF, W.SUB_LOITER, W.SUB_LAND, W.MAIN_OFFBOARD) == (
+        auto, m.PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF, m.PX4_CUSTOM_SUB_MODE_AUTO_LOITER, m.PX4_CUSTOM_SUB_MODE_AUTO_LAND,
+        m.PX4_CUSTOM_MAIN_MODE_OFFBOARD)
 
 
 # ---------------------------------------------------------------- parameter values
