@@ -16,7 +16,6 @@ from schemas.vehicle import VehicleState
 from services.follower.config import FollowerConfig
 from services.follower.controllers import law_params, load_calibration
 from services.follower.controllers.base import ControlCommand, ControllerDiagnostics, MountedMeasurement
-# eq. 3 and the angle wrap live in services.geometry; safety.py, inputs.py and tests import them from here still
 from services.geometry import antenna_height_above_tag_m, planar_range_m, wrap_pi
 
 
@@ -86,6 +85,21 @@ class PaperController:
     def on_tick(self, vehicle: VehicleState, now: float) -> ControlCommand | None:
         return None  # the paper's law acts on measurements only
 
+    def _step_dt(self, stamp: float) -> float | None:
+        """The time since the previous sample, s; None for the first sample or a stamp not after it."""
+        dt = None if self._stamp_prev is None else stamp - self._stamp_prev
+        if dt is not None and dt <= 0.0:
+            return None
+        return dt
+
+    def _integrate(self, d: float) -> None:
+        """I_k = I_{k-1} + d_k, once the latch is on (always without a latch)."""
+        latch = self.params.integral_latch_m
+        if not self._integral_on and latch is not None and abs(d) <= latch:
+            self._integral_on = True  # the real node: switched on once, kept on
+        if self._integral_on:
+            self._integral_m += d
+
     def on_measurement(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> ControlCommand | None:
         c, p = self.config, self.params
         z_cmd = -p.flight_height_m
@@ -99,13 +113,8 @@ class PaperController:
             diag = ControllerDiagnostics(aoa_rad=aoa_rad, theta_rad=bearing, speed_cmd_m_s=0.0, integral_sum_m=self._integral_m)
             return ControlCommand(vx_m_s=0.0, vy_m_s=0.0, z_m=z_cmd, yaw_rad=yaw, diagnostics=diag)
         d = rho - p.following_distance_m
-        dt = None if self._stamp_prev is None else m.stamp - self._stamp_prev
-        if dt is not None and dt <= 0.0:
-            dt = None
-        if not self._integral_on and p.integral_latch_m is not None and abs(d) <= p.integral_latch_m:
-            self._integral_on = True  # the real node: switched on once, kept on
-        if self._integral_on:
-            self._integral_m += d
+        dt = self._step_dt(m.stamp)
+        self._integrate(d)
         integral_dt = dt if dt is not None else p.nominal_dt_s
         v_s = pid_speed_m_s(p.kp, p.kd, p.ki, d, self._d_prev, self._integral_m, dt, integral_dt)
         use_aoa = bearing is not None and self._steps % p.heading_every_n == 0
