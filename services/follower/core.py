@@ -59,7 +59,6 @@ from services.follower.safety import (
     remove_approach,
 )
 
-_FAILURES = ("temporarily_rejected", "denied", "unsupported", "failed", "timeout", "cancelled")
 _STOP_S = 0.72  # a hold point lies this far ahead along the velocity: PX4's stop from a velocity (t63 of 1 -> 0 m/s)
 _BRAKE_MAX_AGE_S = 0.75  # a gap's stop setpoint only while the latest state is this young (PX4's offboard loss: 1 s)
 # PX4 modes in which a pilot flies the vehicle by the sticks: a start in the air is refused in them
@@ -171,14 +170,13 @@ def _in_flight(v: VehicleState) -> bool:
 def _guard_tracker(controller, config: FollowerConfig):
     """(the TargetTracker the guard reads, whether the core feeds it): the law's own tracker (uwbf), else one
     built with the same settings as the uwbf law's (the tracker_* config fields), fed by the core."""
-    from services.follower.tracker import TargetTracker
+    from services.follower.controllers import load_calibration
+    from services.follower.tracker import TargetTracker, params_from_config
 
     t = getattr(controller, "tracker", None)
     if isinstance(t, TargetTracker):
         return t, False
-    from services.follower.controllers.uwbf import _load_calibration, _tracker_params
-
-    return TargetTracker(_tracker_params(config), _load_calibration(config.calibration_file)), True
+    return TargetTracker(params_from_config(config), load_calibration(config.calibration_file)), True
 
 
 def _float_or_none(v: Any) -> float | None:
@@ -971,7 +969,7 @@ class FollowerCore:
         """A control law's command through the safety limits into the target setpoint."""
         c = self.config
         v = self.vehicle
-        d = cmd.diagnostics if cmd.diagnostics is not None else self._diagnostics_of_status(cmd.status)
+        d = cmd.diagnostics if cmd.diagnostics is not None else NO_DIAGNOSTICS
         self._diag = d
         vx, vy = cmd.vx_m_s, cmd.vy_m_s
         x, y = cmd.x_m, cmd.y_m
@@ -1066,19 +1064,6 @@ class FollowerCore:
             integral_sum_m=_float_or_none(d.integral_sum_m),
             **self._guard_status(now),
             **self._peer_status(now),
-        )
-
-    def _diagnostics_of_status(self, st: dict[str, Any]) -> ControllerDiagnostics:
-        """A law's former untyped status dict as diagnostics (its planar_range_m is what the law controlled on)."""
-        integral = st.get("integral_m_s")
-        return ControllerDiagnostics(
-            measured_planar_range_m=st.get("planar_range_m"), control_range_m=st.get("planar_range_m"),
-            range_error_m=st.get("range_error_m"), aoa_rad=st.get("aoa_rad"), theta_rad=st.get("theta_rad"),
-            target_x_m=st.get("target_x_m"), target_y_m=st.get("target_y_m"), target_cov_m2=st.get("target_cov_m2"),
-            target_vx_m_s=st.get("target_vx_m_s"), target_vy_m_s=st.get("target_vy_m_s"),
-            speed_cmd_m_s=st.get("speed_cmd_m_s"),
-            integral_sum_m=integral if self.controller_name == "paper" else None,
-            integral_speed_m_s=None if self.controller_name == "paper" else integral,
         )
 
     def _peer_status(self, now: float) -> dict[str, Any]:

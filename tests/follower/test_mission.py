@@ -509,7 +509,7 @@ def test_status_every_tick_with_intermediate_quantities():
     st = out.status
     assert st.stamp == rig.t and st.mode == "follow" and st.controller == "paper" and st.config == "paper-sim"
     for name in ("planar_range_m", "range_error_m", "aoa_rad", "theta_rad", "target_x_m", "target_y_m",
-                 "speed_cmd_m_s", "vx_cmd_m_s", "vy_cmd_m_s", "yaw_cmd_rad", "z_cmd_m", "integral_sum_m", "control_range_m",
+                 "speed_cmd_m_s", "vx_cmd_m_s", "vy_cmd_m_s", "yaw_cmd_rad", "z_cmd_m", "integral_sum_m", "integral_speed_m_s", "control_range_m",
                  "measurement_age_s", "vehicle_age_s"):
         assert getattr(st, name) is not None, name
     assert st.planar_range_m == pytest.approx(3.0) and st.control_range_m == pytest.approx(3.0)  # the paper law controls on it

@@ -5,8 +5,8 @@ Frames: world = local NED, body FRD; angles rad, yaw 0 north + clockwise, AoA 0 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 from schemas.vehicle import VehicleState
 
@@ -74,8 +74,7 @@ class ControlCommand:
 
     vx_m_s, vy_m_s: horizontal velocity, m/s; x_m, y_m: horizontal position, m (with a velocity: feed-forward);
     z_m: position down, m; yaw_rad: heading setpoint, rad; ``diagnostics``: what the law knows about the step
-    (FollowerStatus's law fields). ``status``: the former untyped form of the diagnostics, read only while
-    ``diagnostics`` is None (being removed).
+    (FollowerStatus's law fields; None: nothing).
     """
 
     vx_m_s: float | None = None
@@ -85,7 +84,6 @@ class ControlCommand:
     z_m: float | None = None
     yaw_rad: float | None = None
     diagnostics: ControllerDiagnostics | None = None
-    status: dict[str, Any] = field(default_factory=dict)
 
 
 @runtime_checkable
