@@ -34,11 +34,7 @@ import msgspec
 import numpy as np
 
 from schemas import TruthPose, VehicleState
-from sim.ulog import UlogError, find_ulog, read_ulog_positions, truth_traces_from_ulog
-
-# read_ulog_positions: kept importable from here until sim/vehicle/px4_sitl.py reads it from sim.ulog
-__all__ = ["ExternalWorld", "UlogError", "add_px4_arguments", "body_external", "check_px4_args", "land_external",
-           "px4_children_args", "px4_truth_metrics", "read_ulog_positions", "restamp"]
+from sim.vehicle.ulog import UlogError, find_ulog, read_ulog_positions
 
 
 class ExternalWorld:
@@ -199,6 +195,91 @@ def body_external(ctx, sc) -> None:
             live_sub.undeclare()
         except Exception:
             pass
+
+
+# --------------------------------------------------------------------------------------------------------------
+# PX4's flight log on the run's timeline: its ground truth for the metrics
+
+
+def ulog_time_offset(log_t: np.ndarray, log_pos: np.ndarray, bus_t: np.ndarray, bus_pos: np.ndarray,
+                     search_s: float | None = None, centre: float | None = None) -> tuple[float, float]:
+    """The offset ``d`` (s) with bus time = log time + d that best matches the log's estimate to the estimate
+    the gateway published (the same PX4 estimate, on two clocks): a coarse grid, then a fine one. Returns
+    (d, RMS of the position difference at d, m). Raises UlogError when the two do not overlap."""
+    if len(log_t) < 10 or len(bus_t) < 10:
+        raise UlogError("too few samples to match the log with the run")
+    # the coarse offset: align the starts (the log starts at PX4's boot or arming), search around it
+    base = bus_t[0] - log_t[0] if centre is None else centre
+    span = search_s if search_s is not None else max(bus_t[-1] - bus_t[0], log_t[-1] - log_t[0]) + 5.0
+    sel = np.linspace(0, len(bus_t) - 1, min(len(bus_t), 600)).astype(int)
+    bt, bp = bus_t[sel], bus_pos[sel]
+
+    def cost(d: float) -> float:
+        tl = bt - d
+        ok = (tl >= log_t[0]) & (tl <= log_t[-1])
+        if ok.sum() < max(10, 0.3 * len(bt)):
+            return math.inf
+        lp = np.column_stack([np.interp(tl[ok], log_t, log_pos[:, i]) for i in range(3)])
+        return float(np.sqrt(np.mean(np.sum((lp - bp[ok]) ** 2, axis=1))))
+
+    best = (math.inf, base)
+    for step, half in ((0.5, span), (0.02, 1.0), (0.002, 0.05)):
+        centre = best[1]
+        for d in np.arange(centre - half, centre + half + step / 2, step):
+            c = cost(float(d))
+            if c < best[0]:
+                best = (c, float(d))
+    if not math.isfinite(best[0]):
+        raise UlogError("the log and the run do not overlap in time (another flight's log?)")
+    return best[1], best[0]
+
+
+def ulog_time_map(log_t: np.ndarray, log_pos: np.ndarray, bus_t: np.ndarray, bus_pos: np.ndarray,
+                  max_rate_error: float = 0.05) -> tuple[float, float, float]:
+    """bus time = rate * log time + offset: PX4's lockstep clock need not run at the wall clock's rate (SITL ran
+    at about 0.98x). From the best offset at rate 1 (``ulog_time_offset``), a search over the rate (pivoting
+    about the run's middle, where that offset holds best) and the offset near it. Returns (rate, offset s,
+    RMS of the position difference with that map, m)."""
+    d0, r0 = ulog_time_offset(log_t, log_pos, bus_t, bus_pos)
+    sel = np.linspace(0, len(bus_t) - 1, min(len(bus_t), 600)).astype(int)
+    bt, bp = bus_t[sel], bus_pos[sel]
+
+    def cost(rate: float, d: float) -> float:
+        tl = (bt - d) / rate
+        ok = (tl >= log_t[0]) & (tl <= log_t[-1])
+        if ok.sum() < max(10, 0.3 * len(bt)):
+            return math.inf
+        lp = np.column_stack([np.interp(tl[ok], log_t, log_pos[:, i]) for i in range(3)])
+        return float(np.sqrt(np.mean(np.sum((lp - bp[ok]) ** 2, axis=1))))
+
+    tm = 0.5 * (bt[0] + bt[-1])
+    best = (r0, 1.0, d0)
+    for r_step, d_half, d_step in ((0.002, 0.6, 0.05), (0.0002, 0.06, 0.005)):
+        r_c, d_c = best[1], best[2]
+        lm = (tm - d_c) / r_c  # the log time matched to the run's middle
+        for rate in np.arange(r_c - (max_rate_error if r_step > 0.001 else 0.003), r_c + (max_rate_error if r_step > 0.001 else 0.003) + r_step / 2, r_step):
+            d_piv = tm - rate * lm
+            for d in np.arange(d_piv - d_half, d_piv + d_half + d_step / 2, d_step):
+                c = cost(float(rate), float(d))
+                if c < best[0]:
+                    best = (c, float(rate), float(d))
+    return best[1], best[2], best[0]
+
+
+def truth_traces_from_ulog(traces, path: str | Path):
+    """``traces`` (on the run's timeline) with truth/vehicle replaced by PX4's ground truth from the ULog at
+    ``path``; returns (traces, info: the offset, the match residual, the log's name)."""
+    import dataclasses
+
+    d = read_ulog_positions(path)
+    if len(traces.vs_t) < 10:
+        raise UlogError("the run recorded too few vehicle states to place the log on its timeline")
+    rate, off, resid = ulog_time_map(d["estimate"]["t"], d["estimate"]["pos"], traces.vs_t, traces.vs_pos)
+    if resid > 0.5:
+        raise UlogError(f"{path}: its estimate does not match the run's vehicle/state (best {resid:.2f} m RMS): another flight's log?")
+    tr = d["truth"]
+    new = dataclasses.replace(traces, tv_t=rate * tr["t"] + off, tv_pos=tr["pos"], tv_yaw=tr["yaw"])
+    return new, {"ulog": str(path), "time_offset_s": round(off, 4), "clock_rate": round(rate, 5), "match_rms_m": round(resid, 4)}
 
 
 # --------------------------------------------------------------------------------------------------------------

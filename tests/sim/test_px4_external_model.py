@@ -137,7 +137,7 @@ def test_px4_ulog_truth_replaces_the_estimate_on_the_run_timeline(tmp_path):
     as vehicle_local_position, its truth as the ground truth, 500.25 s later) is placed on the run's timeline by
     matching the estimates, and the metrics against it are those of the model's own truth."""
     from sim.evaluate.metrics import compute_metrics
-    from sim.ulog import UlogError, truth_traces_from_ulog
+    from sim.external import UlogError, truth_traces_from_ulog
 
     res = run_scenario("paper-sim-px4", 3, duration_s=40.0)
     tr = res.traces
