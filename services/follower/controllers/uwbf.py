@@ -285,9 +285,3 @@ class UwbfController:
             integral_speed_m_s=float(np.hypot(integral[0], integral[1])),
         )
         return ControlCommand(vx_m_s=float(v[0]), vy_m_s=float(v[1]), z_m=-p.flight_height_m, yaw_rad=bearing, diagnostics=diag)
-
-
-# the private names core.py imported (now services.follower.tracker.params_from_config and
-# services.follower.controllers.load_calibration), kept until it switches
-_tracker_params = params_from_config
-_load_calibration = load_calibration
