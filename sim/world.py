@@ -38,26 +38,19 @@ def follower_config(scenario: Scenario):
     return cfg.with_overrides(over) if over else cfg
 
 
-def quat_rotate(q, v: np.ndarray) -> np.ndarray:
-    """Rotates ``v`` (body FRD) by the unit quaternion ``q`` (w, x, y, z; body -> NED)."""
+def quat_rotate_xyz(q, vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+    """(vx, vy, vz) (body FRD) rotated by the unit quaternion ``q`` (w, x, y, z; body -> NED), in plain floats."""
     w, x, y, z = q
-    vx, vy, vz = v
     # t = 2 q_vec x v ; v' = v + w t + q_vec x t
     tx = 2.0 * (y * vz - z * vy)
     ty = 2.0 * (z * vx - x * vz)
     tz = 2.0 * (x * vy - y * vx)
-    return np.array(
-        [vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx)]
-    )
-
-
-def quat_rotate_xyz(q, vx: float, vy: float, vz: float) -> tuple[float, float, float]:
-    """``quat_rotate`` in plain floats (the world's hot path)."""
-    w, x, y, z = q
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
     return vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz), vz + w * tz + (x * ty - y * tx)
+
+
+def quat_rotate(q, v: np.ndarray) -> np.ndarray:
+    """``quat_rotate_xyz`` of a numpy vector."""
+    return np.array(quat_rotate_xyz(q, *v))
 
 
 def _pose_floats_of(target):

@@ -162,12 +162,8 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
                 batch = [samples.get(timeout=0.1)]
             except queue.Empty:
                 batch = []
-            while batch and len(batch) < 2000:
-                try:
-                    batch.append(samples.get_nowait())
-                except queue.Empty:
-                    break
             if batch:
+                batch += _drain(samples, 1999)
                 log_batch(batch)
             ctx.health.update({"dropped": dropped, "over_rate": dict(gate.dropped), **logger.stats.as_dict(), "vehicles": sorted(known)})
             if time.monotonic() - last_flush >= settings.flush_period_s:
@@ -175,12 +171,7 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
                 last_flush = time.monotonic()
     finally:
         ctx.bus.close()  # no more callbacks; log what is still queued
-        rest = []
-        while True:
-            try:
-                rest.append(samples.get_nowait())
-            except queue.Empty:
-                break
+        rest = _drain(samples)
         if rest:
             log_batch(rest)
         flush(rec, 5.0, warn)
@@ -188,6 +179,17 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
             token.undeclare()
         except Exception:
             pass
+
+
+def _drain(q: queue.Queue, limit: int | None = None) -> list:
+    """What is queued now (at most ``limit`` items), without waiting."""
+    out: list = []
+    while limit is None or len(out) < limit:
+        try:
+            out.append(q.get_nowait())
+        except queue.Empty:
+            break
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
