@@ -58,6 +58,7 @@ from services.follower.safety import (
     push_out_of_bubble,
     remove_approach,
 )
+from services.geometry import antenna_height_above_tag_m, planar_range_m
 
 _STOP_S = 0.72  # a hold point lies this far ahead along the velocity: PX4's stop from a velocity (t63 of 1 -> 0 m/s)
 _BRAKE_MAX_AGE_S = 0.75  # a gap's stop setpoint only while the latest state is this young (PX4's offboard loss: 1 s)
@@ -484,15 +485,17 @@ class FollowerCore:
         v, c = self.vehicle, self.config
         if v is None:
             return
-        dh = (-v.z_m + c.antenna_height_m) - c.tag_height_m
-        rho = math.sqrt(m.range_m * m.range_m - dh * dh) if m.range_m > abs(dh) else 0.0
+        dh = antenna_height_above_tag_m(v.z_m, c.antenna_height_m, c.tag_height_m)
+        rho = planar_range_m(m.range_m, dh)
+        if rho is None:
+            rho = 0.0  # no planar solution (the tag about straight below): for the bubble, as close as can be
         h = [p for p in self._rho_hist if m.stamp - p[0] <= _RATE_WINDOW_S]
         h.append((m.stamp, rho))
         self._rho_hist = h
         sig = c.tracker_height_sigma_m or 0.0
         if sig > 0.0:  # the guard's planar range with a height-estimate error of 2 sigma the wrong way (GPS/baro walk)
-            e = abs(dh) + 2.0 * sig
-            self._rho_guard = (m.stamp, math.sqrt(m.range_m * m.range_m - e * e) if m.range_m > e else 0.0)
+            rho_low = planar_range_m(m.range_m, abs(dh) + 2.0 * sig)
+            self._rho_guard = (m.stamp, 0.0 if rho_low is None else rho_low)
         if self._own_tracker and (self._tracker_fed is None or m.stamp - self._tracker_fed >= _GUARD_TRACKER_MIN_DT_S):
             # the guard's tracker runs whatever the law (the uwbf law feeds its own); a flood above 25 Hz is
             # decimated for it (an EKF update costs ~0.4 ms: a 5 kHz flood must not starve the loop)
@@ -593,6 +596,23 @@ class FollowerCore:
     def measurement_age_s(self, now: float) -> float | None:
         """now - stamp of the latest valid UWB measurement, s; None before the first one."""
         return None if self._meas_stamp is None else now - self._meas_stamp
+
+    def health(self) -> dict[str, Any]:
+        """The core's counters and state for the service's health report (JSON-ready)."""
+        centre = self._fence_centre()
+        return {
+            "mode": self.mode,
+            "reason": self.reason,
+            "rejected_inputs": self.rejected_inputs,
+            "rejected_peer_states": self.rejected_peer_states,
+            "repeated_uwb": self.repeated_uwb,
+            "error_blocks": self.error_blocks,
+            "control_id": self.control_id,
+            "control_result": self.control_result,
+            "vehicle_state_gaps": self._gap.count,
+            "clock_resyncs": self.clock_resyncs,
+            "fence_centre_m": None if centre is None else [round(centre[0], 3), round(centre[1], 3)],
+        }
 
     @property
     def streaming(self) -> bool:

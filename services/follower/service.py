@@ -266,23 +266,9 @@ def run_loop(ctx: ServiceContext, core: FollowerCore) -> None:
                     out = handlers[kind](value, ctx.now())
                     counters["inputs_processed"] += 1
                 _publish(ctx, out, pub_setpoint, pub_command, pub_status, warn)
-                centre = core._fence_centre()
                 ctx.health.update(
-                    mode=core.mode,
-                    reason=core.reason,
-                    rejected_inputs=core.rejected_inputs,
-                    repeated_uwb=core.repeated_uwb,
-                    error_blocks=core.error_blocks,
-                    control_id=core.control_id,
-                    control_result=core.control_result,
-                    controls_queued=len(early_controls),
-                    vehicle_state_gaps=core.gaps,
-                    clock_resyncs=core.clock_resyncs,
-                    fence_centre_m=None if centre is None else [round(centre[0], 3), round(centre[1], 3)],
-                    inbox_dropped=inbox.dropped_counts(),
-                    ticks_merged=inbox.ticks_merged,
-                    rejected_peer_states=core.rejected_peer_states,
-                    **counters,
+                    **core.health(), controls_queued=len(early_controls), inbox_dropped=inbox.dropped_counts(),
+                    ticks_merged=inbox.ticks_merged, **counters,
                 )
     finally:
         ctx.stop.set()
