@@ -213,7 +213,7 @@ class _Frame:
     """One sample's sensor pose: the antenna (NED, m) and the body->NED rotation, kept as plain floats (the
     per-sample maths is 2-3 dimensional: numpy on such tiny vectors costs more in calls than in arithmetic)."""
 
-    __slots__ = ("ax", "ay", "az", "r", "ex", "ey", "ez", "cyaw", "syaw")
+    __slots__ = ("ax", "ay", "az", "r", "ex", "ey", "ez", "yaw", "cyaw", "syaw")
 
     def __init__(self, antenna_ned: Sequence[float], r_body_to_ned: Sequence[Sequence[float]] | np.ndarray) -> None:
         self.ax, self.ay, self.az = float(antenna_ned[0]), float(antenna_ned[1]), float(antenna_ned[2])
@@ -221,7 +221,7 @@ class _Frame:
         r = r_body_to_ned if type(r_body_to_ned) is tuple else tuple(tuple(float(v) for v in row) for row in r_body_to_ned)
         self.r = r
         self.ex, self.ey, self.ez = r[0][1], r[1][1], r[2][1]  # body y axis in NED (the array's baseline)
-        yaw = math.atan2(r[1][0], r[0][0])  # the heading of body x (planar sensor, level start)
+        self.yaw = yaw = math.atan2(r[1][0], r[0][0])  # the heading of body x, rad (planar sensor, level start)
         self.cyaw, self.syaw = math.cos(yaw), math.sin(yaw)
 
     @property
@@ -469,9 +469,7 @@ class TargetTracker:
         el = math.atan2(abs(dz), planar) if self.params.aoa_geometry == "array" else 0.0
         s = max(-1.0, min(1.0, math.sin(aoa_rad) / max(math.cos(el), 1e-3)))
         az = math.asin(s)
-        # level approximation for the start: bearing = yaw + azimuth
-        yaw = math.atan2(frame.r[1][0], frame.r[0][0])
-        th = yaw + az
+        th = frame.yaw + az  # level approximation for the start: bearing = yaw + azimuth
         p0 = np.array([frame.ax, frame.ay]) + planar * np.array([math.cos(th), math.sin(th)])
         n = self._n
         x = np.zeros(self._dim)
