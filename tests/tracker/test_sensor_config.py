@@ -58,7 +58,7 @@ def test_imm_settings_come_from_the_follower_config_and_are_validated():
 
 def test_presets_describe_the_physical_set_up_and_the_scenario_its_sensor():
     """uwbf-sim-tuned has the tag on the ground like every physical set-up; the paper's planar-range sensor is
-    modelled by its scenarios (follower tag height = flight height there), not by the preset (issue 16)."""
+    modelled by its scenarios (follower tag height = flight height there), not by the preset."""
     for preset in ("uwbf-sim", "uwbf-sim-tuned", "paper-sim"):
         assert load_preset(preset).tag_height_m == 0.0
     for name in ("paper-sim", "paper-sim-gps", "paper-high-noise"):
