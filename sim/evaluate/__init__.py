@@ -9,8 +9,8 @@ Python API (used by the tuner)::
 
 The messages exchanged are the bus's own message objects; only the transport is replaced by calls.
 Order within a world step (dt 0.01 s): vehicle events, then vehicle state (50 Hz), then the UWB block
-(10 Hz), then the follower's 10 Hz tick (half a block after each block). Command results reach the follower
-one step (10 ms) after the command, as a gateway's would.
+(10 Hz: the scenario's sensor.block_period_s), then the follower's tick, once per block, half a block after
+it. Command results reach the follower one step (10 ms) after the command, as a gateway's would.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def run_scenario(
     core = FollowerCore(fcfg, controller=sc.controller, auto_start=True)
     rec = TraceRecorder()
     pending: list = []
-    tick_every = max(1, round(0.1 / world.dt_s))
+    tick_every = world.uwb_every_steps  # the follower ticks once per UWB block (sensor.block_period_s, 0.1 s)
     tick_phase = tick_every // 2
 
     def handle(out) -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.follower.tracker import TargetTracker, TrackerParams
+from services.follower.tracker import REPLAY_TUNED_PARAMS, TargetTracker, TrackerParams
 from services.geometry import wrap_pi_array
 
 FIRST_ROW = 15  # the logger's start-up zeros end here
@@ -132,21 +132,7 @@ def true_measurements(f: Flight, g: Geometry, average_n: int = 10) -> tuple[np.n
     return slant, avg
 
 
-# Selected on a small grid (accel_psd 0.02/0.1/0.5, aoa sigma 3/6/10 deg, average_n 1/10) on flight
-# 2024-05-27T16-30-37 calibrated from 17-13-45; the best on 17-13-45 (3 deg) gives the same figures within 2 mm.
-# That choice looked at the reported flights' errors, so it is used only by --no-select (and as the base whose
-# AoA sigma and accel psd the cross-validation in flight_fit replaces); the reported other-flight numbers use
-# settings chosen inside the calibration flight alone.
-DEFAULT_PARAMS = TrackerParams(
-    accel_psd_m2_s3=0.02,
-    range_sigma_m=0.04,
-    aoa_sigma_rad=math.radians(6.0),
-    average_n=10,
-    aoa_cone_rad=math.radians(60.0),
-)
-
-
-def run_tracker(f: Flight, params: TrackerParams = DEFAULT_PARAMS, calibration=None, rows: slice = slice(FIRST_ROW, LAST_ROW)) -> dict:
+def run_tracker(f: Flight, params: TrackerParams = REPLAY_TUNED_PARAMS, calibration=None, rows: slice = slice(FIRST_ROW, LAST_ROW)) -> dict:
     """Runs the tracker open loop over ``rows``; returns lab-frame estimates (n, 2), their position
     covariance (n, 2, 2) and the tracker's innovation statistics. Rows before the first update are NaN."""
     g = setup_geometry(f, params.antenna_height_m)

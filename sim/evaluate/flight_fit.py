@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from services.follower.tracker import TrackerParams
+from services.follower.tracker import REPLAY_TUNED_PARAMS, TrackerParams
 from services.geometry import wrap_pi_array
 from sim.evaluate import flight as fl
 
@@ -187,7 +187,7 @@ def block_folds(first_row: int, last_row: int, n_rows: int, folds: int = 2) -> l
 def cross_validate(f, candidates=CANDIDATES, base: TrackerParams | None = None, folds: int = 2) -> list[tuple[Candidate, float]]:
     """Scores each candidate INSIDE calibration flight ``f``: fit on the other blocks, replay the tracker on
     the held-out block (started fresh there), pooled 2-D RMS of the lab-frame target error (m). Sorted, best first."""
-    base = fl.DEFAULT_PARAMS if base is None else base
+    base = REPLAY_TUNED_PARAMS if base is None else base
     scores = []
     for c in candidates:
         sq = []
@@ -218,7 +218,7 @@ def select_flight_calibration(calibration_flight, candidates=CANDIDATES, base: T
 
     Returns (AoaBiasModel, TrackerParams, Candidate, cv scores). Nothing here sees the reported flight.
     """
-    base = fl.DEFAULT_PARAMS if base is None else base
+    base = REPLAY_TUNED_PARAMS if base is None else base
     scores = cross_validate(calibration_flight, candidates, base)
     best = scores[0][0]
     p = best.params(base)

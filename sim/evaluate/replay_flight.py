@@ -25,11 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from services.follower.tracker import TrackerParams
+from services.follower.tracker import REPLAY_TUNED_PARAMS, TrackerParams
 from services.geometry import wrap_pi_array
 from sim.evaluate import flight_fit
 from sim.evaluate.flight import (
-    DEFAULT_PARAMS,
     DRIVER_RANGE_OFFSET_M,
     FIRST_ROW,
     LAST_ROW,
@@ -148,7 +147,7 @@ def calibration_from_characterization(root: str | Path, channel: int = 5):
     )
 
 
-def replay(flight_dir: str | Path, calibration=None, params: TrackerParams = DEFAULT_PARAMS) -> dict:
+def replay(flight_dir: str | Path, calibration=None, params: TrackerParams = REPLAY_TUNED_PARAMS) -> dict:
     """The three methods on one flight: {"tracker", "paper_raw", "paper_raw_calibrated": metrics, ...}.
 
     ``paper_raw`` is the paper's own script (uncalibrated); ``paper_raw_calibrated`` the same raw method with
@@ -338,8 +337,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="run folder for the figures (PNG) and report.md (default runs/replay-<flight>-<UTC time>/)")
     ap.add_argument("--no-figures", action="store_true", help="write no run folder (no figures, no report.md)")
     ap.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
-    ap.add_argument("--accel-psd", type=float, default=DEFAULT_PARAMS.accel_psd_m2_s3, help="tracker process noise, m^2/s^3")
-    ap.add_argument("--average-n", type=int, default=DEFAULT_PARAMS.average_n, help="firmware PAVRG the tracker models")
+    ap.add_argument("--accel-psd", type=float, default=REPLAY_TUNED_PARAMS.accel_psd_m2_s3, help="tracker process noise, m^2/s^3")
+    ap.add_argument("--average-n", type=int, default=REPLAY_TUNED_PARAMS.average_n, help="firmware PAVRG the tracker models")
     ap.add_argument("--no-select", action="store_true",
                     help="other-flight calibration: a constant AoA/range offset and the fixed tracker settings "
                          "(--accel-psd, 6 deg), instead of choosing the model form and settings by cross-validation "
@@ -350,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
 
     d = Path(args.dir)
     try:
-        params = replace(DEFAULT_PARAMS, accel_psd_m2_s3=args.accel_psd, average_n=args.average_n)
+        params = replace(REPLAY_TUNED_PARAMS, accel_psd_m2_s3=args.accel_psd, average_n=args.average_n)
         params.validate()
     except ValueError as exc:
         print(f"uwbf replay-flight: {exc}", file=sys.stderr)

@@ -35,9 +35,6 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
-_clean = json_safe  # the old name, until sim/launcher.py imports json_safe
-
-
 def write_run_folder(
     out_dir: str | Path,
     scenario: dict,

@@ -43,6 +43,9 @@ class Dynamics:
         self._gust = [0.0, 0.0]
         self._gust_on = self.vehicle_params.gust_sigma_m_s > 0.0
         self._slow_t = 0.0  # time accumulated for the slow (20 Hz) updates
+        # the vertical setpoint's delay line (sized by the first step's dt) and its write index
+        self._vz_ring: list[float] = []
+        self._vz_i = 0
         # dt-dependent constants
         self._dt = -1.0
         self._t = 0.0
@@ -96,8 +99,8 @@ class Dynamics:
         self._a_zb = 1.0 - math.exp(-dt / p.z_tau_end_climb_s)
         self._a_yaw = 1.0 - math.exp(-dt / p.yaw_rate_tau_s)
         n = max(1, int(round(p.z_delay_s / dt)))
-        old = getattr(self, "_vz_ring", None)
-        if old is not None and len(old) == n:
+        old = self._vz_ring
+        if len(old) == n:
             return  # same delay line: keep its contents (dt jitter)
         fill = old[self._vz_i - 1] if old else 0.0  # the newest value
         self._vz_ring = [fill] * n
@@ -108,7 +111,7 @@ class Dynamics:
         self._ix = self._iy = 0.0
         self._af = self._ar = 0.0
         self._ax = self._ay = 0.0
-        self._vz_ring = [0.0] * len(getattr(self, "_vz_ring", [0.0]))
+        self._vz_ring = [0.0] * len(self._vz_ring)
 
     def _step_fall(self, dt: float) -> None:
         c = self.vehicle_params.airframe_drag_per_s

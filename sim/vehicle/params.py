@@ -45,6 +45,16 @@ def default_px4_params() -> dict[str, float | int]:
     }
 
 
+# the vector fields: their length and axes
+_VECTOR_FIELDS = {
+    "initial_position_ned_m": (3, "north, east, down"),
+    "gps_offset_ned_m": (3, "north, east, down"),
+    "gps_position_sigma_m": (3, "x, y, z"),
+    "gps_velocity_sigma_m_s": (2, "north, east"),
+    "wind_ned_m_s": (2, "north, east"),
+}
+
+
 @dataclass
 class VehicleParams:
     """The simulated vehicle's parameters. Frames: world NED, body FRD. Units in the names."""
@@ -173,20 +183,12 @@ class VehicleParams:
                      "gust_tau_s", "battery_endurance_s", "accel_gain"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"vehicle.{name}: must be > 0")
-        if not 0.0 <= self.takeoff_stall_prob <= 1.0:
-            raise ValueError("vehicle.takeoff_stall_prob: must be within 0..1")
-        if len(self.gps_offset_ned_m) != 3:
-            raise ValueError("vehicle.gps_offset_ned_m: needs 3 values (north, east, down)")
-        if len(self.gps_velocity_sigma_m_s) != 2:
-            raise ValueError("vehicle.gps_velocity_sigma_m_s: needs 2 values (north, east)")
-        if not 0.0 <= self.battery_start_frac <= 1.0:
-            raise ValueError("vehicle.battery_start_frac: must be within 0..1")
-        if len(self.initial_position_ned_m) != 3:
-            raise ValueError("vehicle.initial_position_ned_m: needs 3 values (north, east, down)")
-        if len(self.wind_ned_m_s) != 2:
-            raise ValueError("vehicle.wind_ned_m_s: needs 2 values (north, east)")
-        if len(self.gps_position_sigma_m) != 3:
-            raise ValueError("vehicle.gps_position_sigma_m: needs 3 values (x, y, z)")
+        for name in ("takeoff_stall_prob", "battery_start_frac"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"vehicle.{name}: must be within 0..1")
+        for name, (n, axes) in _VECTOR_FIELDS.items():
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"vehicle.{name}: needs {n} values ({axes})")
         for k, v in self.px4.items():
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(float(v)):
                 raise ValueError(f"vehicle.{k}: {v!r} is not a finite number")

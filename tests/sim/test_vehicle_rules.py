@@ -64,6 +64,14 @@ def test_boot_state_is_disarmed_hold():
     assert st.flight_mode == "AUTO.LOITER" and st.armed is False and st.landed_state == "on_ground"
 
 
+def test_a_command_before_the_first_step_is_answered_and_the_model_steps_on():
+    f = Flight()
+    assert f.cmd("arm").result == "accepted"  # resets the loops before any step sized them
+    f.run(0.5)
+    assert f.veh.time_s == pytest.approx(0.5)
+    assert f.veh.armed and f.veh.position_xyz[2] == pytest.approx(0.0)
+
+
 def test_offboard_without_stream_is_accepted_but_arming_is_denied():
     """SIH session: DO_SET_MODE OFFBOARD, disarmed, no setpoints: ACK 0 twice, heartbeat OFFBOARD base 0x01;
     ARM without a stream: ACK 1 and STATUSTEXT severity 2 "Arming denied: Resolve system health failures first"."""
