@@ -26,11 +26,11 @@ import threading
 import time
 
 from schemas.uwb import UwbMeasurement
-from services.runtime.ports import free_port, wait_port
-from services.runtime.procs import stop_process_groups
 from schemas.vehicle import VehicleEvent, VehicleState
 from services.follower.config import load_preset
 from services.follower.core import FollowerCore
+from services.runtime.ports import free_port, wait_port
+from services.runtime.procs import stop_process_groups
 
 TICK_OFFSET_S = 0.03  # UWB sample this long after a follower tick (ticks are 0.1 s apart)
 # no setpoint caused within this after the sample: lost. Longer than a tick period is safe: a tick's setpoint before
