@@ -95,6 +95,11 @@ def _field_infos(cls: type) -> list[msgspec.inspect.Field]:
     return list(info.fields)
 
 
+def _field_types(cls: type) -> dict[str, msgspec.inspect.Type]:
+    """name -> the type of each field, without its Meta (description, bounds)."""
+    return {f.name: f.type.type if isinstance(f.type, msgspec.inspect.Metadata) else f.type for f in _field_infos(cls)}
+
+
 def _is_bool(t: msgspec.inspect.Type) -> bool:
     return isinstance(t, msgspec.inspect.BoolType)
 
@@ -150,13 +155,11 @@ def _choices(cls: type | None, name: str) -> list[str] | None:
     """The values a Literal setting takes (None if ``name`` is not one)."""
     if cls is None:
         return None
-    for f in _field_infos(cls):
-        if f.name == name:
-            t = f.type.type if isinstance(f.type, msgspec.inspect.Metadata) else f.type
-            if isinstance(t, msgspec.inspect.UnionType):  # Literal[...] | None
-                t = next((u for u in t.types if isinstance(u, msgspec.inspect.LiteralType)), t)
-            if isinstance(t, msgspec.inspect.LiteralType):
-                return [str(v) for v in t.values]
+    t = _field_types(cls).get(name)
+    if isinstance(t, msgspec.inspect.UnionType):  # Literal[...] | None
+        t = next((u for u in t.types if isinstance(u, msgspec.inspect.LiteralType)), t)
+    if isinstance(t, msgspec.inspect.LiteralType):
+        return [str(v) for v in t.values]
     return None
 
 
@@ -201,7 +204,8 @@ def check_settings_file(doc: dict, path: str, names: list[str], service: str = "
 def resolve_settings(cls: type, service: str, namespace: argparse.Namespace | None, environ: dict[str, str] | None = None):
     """Layers defaults < TOML < environment < flags into an instance of ``cls``; raises SettingsError."""
     environ = dict(os.environ if environ is None else environ)
-    names = [f.name for f in _field_infos(cls)]
+    types = _field_types(cls)
+    names = list(types)
     flags: dict[str, Any] = {}
     if namespace is not None:
         for n in names:
@@ -214,9 +218,7 @@ def resolve_settings(cls: type, service: str, namespace: argparse.Namespace | No
         if key in environ and environ[key] != "":
             raw = environ[key]
             value = _parse_scalar(raw)
-            ftype = next(f for f in _field_infos(cls) if f.name == n).type
-            if isinstance(ftype, msgspec.inspect.Metadata):
-                ftype = ftype.type
+            ftype = types[n]
             if _is_list(ftype) and not isinstance(value, list):
                 value = [s for s in raw.split(",") if s]
             env[n] = value
@@ -239,9 +241,7 @@ def resolve_settings(cls: type, service: str, namespace: argparse.Namespace | No
     merged.update(toml_values)
     merged.update(env)
     for n, v in flags.items():
-        ftype = next(f for f in _field_infos(cls) if f.name == n).type
-        if isinstance(ftype, msgspec.inspect.Metadata):
-            ftype = ftype.type
+        ftype = types[n]
         if _is_list(ftype):
             merged[n] = [item for raw in v for item in str(raw).split(",") if item]
         elif isinstance(v, str):
@@ -249,9 +249,7 @@ def resolve_settings(cls: type, service: str, namespace: argparse.Namespace | No
         else:
             merged[n] = v
     for n, v in list(merged.items()):
-        ftype = next(f for f in _field_infos(cls) if f.name == n).type
-        if isinstance(ftype, msgspec.inspect.Metadata):
-            ftype = ftype.type
+        ftype = types[n]
         if _wants_str(ftype) and not isinstance(v, (str, list, dict)):
             merged[n] = str(v)
     try:
