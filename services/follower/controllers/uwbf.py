@@ -86,7 +86,7 @@ class UwbfParams:
     ff_caution: float = 1.0  # feed-forward gain = s^2 / (s^2 + this * velocity variance)
     ff_tau_s: float = 0.0  # low-pass time constant of the feed-forward, s (0: none)
     brake_factor: float = 3.0  # the acceleration limit times this when the commanded speed decreases
-    report_after_updates: float = 5.0  # publish the target estimate from this many samples after a (re)start
+    report_after_updates: int = 5  # publish the target estimate from this many samples after a (re)start
     radial_from_range: float = 1.0  # weight of the measured planar range in the radial error (0: tracker only)
     ff_gain: float = 1.0  # feed-forward multiple of the tracked target velocity (> 1: makes up the vehicle's velocity deficit)
     lead_s: float = 0.0  # the stand-off point is taken from the target predicted this far ahead, s (the vehicle's lag)
