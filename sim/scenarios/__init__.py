@@ -13,9 +13,14 @@ from pathlib import Path
 from typing import Any
 
 from services.runtime.config import read_toml
+from sim.sensors import MODELS
+from sim.sensors.base import AOA_GEOMETRIES, DEFAULT_AOA_GEOMETRY
 
 HERE = Path(__file__).resolve().parent
-SENSOR_MODELS = ("gaussian", "firmware", "measured")
+SENSOR_MODELS = tuple(MODELS.names())
+# the tracker models the sensor: [sensor] aoa_geometry (how the device forms the AoA) gives the follower's
+# tracker_aoa_geometry (written nowhere else in a scenario; a contradicting value is refused)
+TRACKER_AOA_GEOMETRY = {"3d": "array", "planar": "planar"}
 ESTIMATE_GRADES = ("mocap", "gps", "px4-sitl")  # sim/vehicle/params.py; px4-sitl: sim/vehicle/px4_sitl.py
 _TOP_KEYS = {"name", "description", "duration_s", "seed", "follower", "target", "sensor", "vehicle", "evaluate"}
 # [evaluate]: the metric settings sim/evaluate/metrics.py MetricSpec reads (the other tables are checked by
@@ -52,8 +57,11 @@ class Scenario:
 
     @property
     def follower_overrides(self) -> dict[str, Any]:
-        """Follower config fields set in the scenario besides the preset and the controller."""
-        return {k: v for k, v in self.follower.items() if k not in ("config", "controller")}
+        """Follower config fields set in the scenario besides the preset and the controller, and the ones
+        the scenario derives for the follower (tracker_aoa_geometry from the sensor's aoa_geometry)."""
+        over = {k: v for k, v in self.follower.items() if k not in ("config", "controller")}
+        over["tracker_aoa_geometry"] = tracker_aoa_geometry(self.sensor)
+        return over
 
     def with_overrides(
         self,
@@ -72,6 +80,7 @@ class Scenario:
         sensor_tbl = copy.deepcopy(self.sensor)
         if sensor is not None:
             sensor_tbl = _sensor_override(sensor_tbl, sensor)
+        _check_aoa_geometry(follower, sensor_tbl, "--sensor" if sensor is not None else (self.path or self.name))
         out = replace(self, follower=follower, sensor=sensor_tbl)
         if seed is not None:
             out = replace(out, seed=int(seed))
@@ -117,10 +126,29 @@ def _read_toml(p: Path) -> dict:
         raise ScenarioError(str(exc)) from None
 
 
+def tracker_aoa_geometry(sensor: dict) -> str:
+    """The follower's tracker_aoa_geometry for a [sensor] table: "array" for the two-antenna baseline
+    ("3d", the default), "planar" for the paper's simulated azimuth."""
+    return TRACKER_AOA_GEOMETRY[sensor.get("aoa_geometry", DEFAULT_AOA_GEOMETRY)]
+
+
+def _check_aoa_geometry(follower: dict, sensor: dict, where: str) -> None:
+    given = follower.get("tracker_aoa_geometry")
+    if given is not None and given != tracker_aoa_geometry(sensor):
+        geo = sensor.get("aoa_geometry", DEFAULT_AOA_GEOMETRY)
+        raise ScenarioError(
+            f"{where}: follower.tracker_aoa_geometry = {given!r} contradicts sensor.aoa_geometry = {geo!r} (which means "
+            f"{tracker_aoa_geometry(sensor)!r} for the tracker); leave tracker_aoa_geometry out, the scenario derives it"
+        )
+
+
 def _check_sensor(tbl: dict, where: str) -> None:
     model = tbl.get("model", "gaussian")
     if model not in SENSOR_MODELS:
         raise ScenarioError(f"{where}: sensor.model = {model!r}; use one of {', '.join(SENSOR_MODELS)}")
+    geo = tbl.get("aoa_geometry", DEFAULT_AOA_GEOMETRY)
+    if geo not in AOA_GEOMETRIES:
+        raise ScenarioError(f"{where}: sensor.aoa_geometry = {geo!r}; use one of {', '.join(AOA_GEOMETRIES)}")
     for k, v in tbl.items():
         if k.endswith(("_m", "_deg", "_rate", "_frac", "_s")) and isinstance(v, (int, float)) and not isinstance(v, bool) and v < 0:
             raise ScenarioError(f"{where}: sensor.{k} must be >= 0 (got {v})")
@@ -171,6 +199,7 @@ def parse_scenario(doc: dict, where: str = "<scenario>", path: str | None = None
     if "kind" not in tables["target"]:
         raise ScenarioError(f"{where}: target.kind is missing")
     _check_sensor(tables["sensor"], where)
+    _check_aoa_geometry(tables["follower"], tables["sensor"], where)
     _check_evaluate(tables["evaluate"], where)
     est = tables["vehicle"].get("estimate", "mocap")
     if est not in ESTIMATE_GRADES:
