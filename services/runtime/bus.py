@@ -30,6 +30,7 @@ _RELIABLE_TOPICS = {"vehicle/command", "vehicle/event", "follower/control"}
 
 _PUT = zenoh.SampleKind.PUT
 _UNKNOWN = object()  # a key whose type has not been looked up yet
+_MAX_TYPED_KEYS = 4096  # keys whose type one subscription remembers
 
 # the largest sample the bus accepts (payload bytes); every message of schemas/ is far below it
 MAX_SAMPLE_BYTES = 16384
@@ -229,7 +230,9 @@ class Bus:
                 seen = last_encoding[0] = (encoding, str(encoding))
             expected = types.get(key, _UNKNOWN)
             if expected is _UNKNOWN:
-                expected = types[key] = msg_type or type_for_key(key)
+                expected = msg_type or type_for_key(key)
+                if len(types) < _MAX_TYPED_KEYS:  # bounded: a flood of made-up keys cannot grow it
+                    types[key] = expected
             try:
                 # the key only when no type is known from it: decode then names the key in its error
                 msg = decode(payload.to_bytes(), seen[1], key=None if expected is not None else key, expected=expected)
