@@ -46,10 +46,11 @@ from schemas.vehicle import VehicleCommand, VehicleEvent, VehicleSetpoint, Vehic
 from services.follower.config import FollowerConfig
 from services.follower.controllers import ControlCommand, make_controller
 from services.follower.controllers.base import NO_DIAGNOSTICS, ControllerDiagnostics
-from services.follower.guard import GuardInput, SeparationGuard
 from services.follower.inputs import StampSync, mounted, uwb_problem, vehicle_problem
 from services.follower.mission import COMMANDING, FLYING, HOLDING, STARTED, STARTING_UP, MissionEvent, next_mode
 from services.follower.peers import PeerParams, guard_peers, nearest_peer
+from services.follower.separation import RESTART_S as GUARD_RESTART_S
+from services.follower.separation import TargetSeparation
 from services.follower.safety import (
     clamp_speed,
     clamp_to_circle,
@@ -58,20 +59,12 @@ from services.follower.safety import (
     push_out_of_bubble,
     remove_approach,
 )
-from services.geometry import antenna_height_above_tag_m, planar_range_m
 
 _STOP_S = 0.72  # a hold point lies this far ahead along the velocity: PX4's stop from a velocity (t63 of 1 -> 0 m/s)
 _BRAKE_MAX_AGE_S = 0.75  # a gap's stop setpoint only while the latest state is this young (PX4's offboard loss: 1 s)
 # PX4 modes in which a pilot flies the vehicle by the sticks: a start in the air is refused in them
 PILOT_MODES = ("POSCTL", "ALTCTL", "MANUAL", "STABILIZED", "ACRO", "RATTITUDE")
 _YAW_DT_CAP_S = 0.2  # the yaw-rate limit never allows more than this much time's worth of turn per emission
-# the separation guard (services/follower/guard.py) on the MEASURED planar range, closing speed from the tracker
-_RATE_WINDOW_S = 0.25  # measured planar ranges within this of the latest (3 samples at 10 Hz) give the range rate
-_GUARD_TRACKER_UPDATES = 3  # the tracker's target velocity is the closing estimate after this many samples
-_GUARD_RESTART_S = 0.5  # a gap this long between law commands: following (re)started, the approach shaping re-arms
-_GUARD_RESET_AFTER = 3  # the guard changed this many law commands in a row: the law is reset (anti-windup); 1 reset
-# the paper law at paper-sim's turn (range RMS 0.25 -> 0.31 m), 5 let its integral push back in (seeds 1-5)
-_GUARD_TRACKER_MIN_DT_S = 0.04  # the core's own tracker takes samples at most 25 Hz (UWB runs at 10 Hz)
 _MAX_PEERS = 64  # other vehicles' states kept for the drone-to-drone guard (the stalest goes beyond this)
 
 
@@ -168,18 +161,6 @@ def _in_flight(v: VehicleState) -> bool:
     return _airborne(v) or (v.armed and v.landed_state == "undefined")
 
 
-def _guard_tracker(controller, config: FollowerConfig):
-    """(the TargetTracker the guard reads, whether the core feeds it): the law's own tracker (uwbf), else one
-    built with the same settings as the uwbf law's (the tracker_* config fields), fed by the core."""
-    from services.follower.controllers import load_calibration
-    from services.follower.tracker import TargetTracker, params_from_config
-
-    t = getattr(controller, "tracker", None)
-    if isinstance(t, TargetTracker):
-        return t, False
-    return TargetTracker(params_from_config(config), load_calibration(config.calibration_file)), True
-
-
 def _float_or_none(v: Any) -> float | None:
     """``v`` as a float when it is a finite number within +-1e9, else None."""
     return float(v) if _float_ok(v) else None
@@ -222,15 +203,8 @@ class FollowerCore:
         self._home_xy: tuple[float, float] | None = None
         self._diag: ControllerDiagnostics = NO_DIAGNOSTICS  # the law's latest diagnostics
         self._fc_said: tuple[float, str] | None = None  # (now, text) of the latest failsafe / warning
-        self._rho_hist: list[tuple[float, float]] = []  # (stamp s, measured planar range m) of recent samples
-        # the separation guard, under every law, and the target tracker it reads (the law's own if it has one)
-        self.guard = SeparationGuard(config.min_distance_m, config.following_distance_m, config.max_speed_m_s)
-        self.tracker, self._own_tracker = _guard_tracker(self.controller, config)
-        self._guard_t: float | None = None  # when the guard last saw a law command
-        self._guard_out = None  # its last GuardOutput (None: no range / bearing then)
-        self._rho_guard: tuple[float, float] | None = None  # (stamp, planar range m) with the height error assumed
-        self._tracker_fed: float | None = None  # stamp of the last sample the core fed its tracker
-        self._guard_acting = 0  # consecutive law commands the guard changed (brake, retreat, outrun)
+        # the separation guard under every law, with the measured ranges and the target tracker it reads
+        self.separation = TargetSeparation(config, self.controller)
         self._out = FollowerOutput()
         # the drone-to-drone guard (services/follower/peers.py): the other vehicles' latest states by name
         self._peers: dict[str, VehicleState] = {}
@@ -270,7 +244,7 @@ class FollowerCore:
             self.error_blocks += 1
             return self._out
         self._meas_stamp = m.stamp
-        self._record_range(m)
+        self.separation.record(m, self.vehicle)
         if now - m.stamp > self.config.hover_after_s:
             return self._out  # already stale on arrival
         self._check_resume(now)
@@ -480,108 +454,14 @@ class FollowerCore:
         self._out.status = self._status(now)
         return self._out
 
-    def _record_range(self, m) -> None:
-        """The measured planar range (eq. 3 with the vehicle's height), kept for the bubble."""
-        v, c = self.vehicle, self.config
-        if v is None:
-            return
-        dh = antenna_height_above_tag_m(v.z_m, c.antenna_height_m, c.tag_height_m)
-        rho = planar_range_m(m.range_m, dh)
-        if rho is None:
-            rho = 0.0  # no planar solution (the tag about straight below): for the bubble, as close as can be
-        h = [p for p in self._rho_hist if m.stamp - p[0] <= _RATE_WINDOW_S]
-        h.append((m.stamp, rho))
-        self._rho_hist = h
-        sig = c.tracker_height_sigma_m or 0.0
-        if sig > 0.0:  # the guard's planar range with a height-estimate error of 2 sigma the wrong way (GPS/baro walk)
-            rho_low = planar_range_m(m.range_m, abs(dh) + 2.0 * sig)
-            self._rho_guard = (m.stamp, 0.0 if rho_low is None else rho_low)
-        if self._own_tracker and (self._tracker_fed is None or m.stamp - self._tracker_fed >= _GUARD_TRACKER_MIN_DT_S):
-            # the guard's tracker runs whatever the law (the uwbf law feeds its own); a flood above 25 Hz is
-            # decimated for it (an EKF update costs ~0.4 ms: a 5 kHz flood must not starve the loop)
-            self._tracker_fed = m.stamp
-            self.tracker.update(m.stamp, m.range_m, m.aoa_rad, (v.x_m, v.y_m, v.z_m), v.yaw_rad, v.roll_rad, v.pitch_rad)
-
-    def measured_range(self, now: float) -> tuple[float, float] | None:
-        """(planar range m, range rate m/s) from the latest valid UWB samples, the range carried to ``now``
-        by the rate when it shrinks; None without a sample fresher than hover_after_s."""
-        h = self._rho_hist
-        if not h or now - h[-1][0] > self.config.hover_after_s:
-            return None
-        rate = 0.0
-        if len(h) >= 3:
-            # least squares slope; plain loops summing in order (as sum() does, without generator frames)
-            st = sr = 0.0
-            for ti, ri in h:
-                st += ti
-                sr += ri
-            t0, r0 = st / len(h), sr / len(h)
-            stt = str_ = 0.0
-            for ti, ri in h:
-                stt += (ti - t0) ** 2
-                str_ += (ti - t0) * (ri - r0)
-            if stt > 1e-6:
-                rate = str_ / stt
-        rho = h[-1][1] + min(rate, 0.0) * max(now - h[-1][0], 0.0)
-        return max(rho, 0.0), rate
-
-    def guard_input(self, bearing: float | None, now: float) -> GuardInput | None:
-        """The guard's view at ``now``: the latest measured planar range carried forward by the closing speed,
-        the line of sight (the law's bearing, else the tracked target's) and the target's velocity toward the
-        drone from the tracker (after a few samples; before, the measured range rate); None without a fresh
-        range or a direction."""
-        h, v = self._rho_hist, self.vehicle
-        if not h or v is None or now - h[-1][0] > self.config.hover_after_s:
-            return None
-        stamp, rho = h[-1]
-        if self._rho_guard is not None and self._rho_guard[0] == stamp:
-            rho = self._rho_guard[1]
-        tr = self.tracker
-        est = tr.estimate(now) if tr.initialized and tr.updates_since_init >= _GUARD_TRACKER_UPDATES else None
-        if bearing is not None:  # the law's own line of sight (measured bearing, or its tracked target)
-            ex, ey = math.cos(bearing), math.sin(bearing)
-        elif est is not None:
-            dx, dy = float(est[0][0]) - v.x_m, float(est[0][1]) - v.y_m
-            d = math.hypot(dx, dy)
-            if not (d > 1e-3 and math.isfinite(d)):
-                return None
-            ex, ey = dx / d, dy / d
-        else:
-            return None
-        w = None if est is None else -(float(est[1][0]) * ex + float(est[1][1]) * ey)
-        u0 = v.vx_m_s * ex + v.vy_m_s * ey
-        if w is None:
-            meas = self.measured_range(now)
-            w = 0.0 if meas is None else -(meas[1] + u0)
-        closing = u0 + w
-        rho = max(rho - max(closing, 0.0) * max(now - stamp, 0.0), 0.0)
-        if not all(math.isfinite(x) for x in (rho, ex, ey, u0, w)):
-            return None
-        return GuardInput(range_m=rho, ex=ex, ey=ey, drone_toward_m_s=u0, target_toward_m_s=w)
-
     def _guarded(self, vx: float, vy: float, bearing: float | None, now: float) -> tuple[float, float]:
-        """A law's horizontal velocity through the separation guard (services/follower/guard.py)."""
-        if self._guard_t is None or now - self._guard_t > _GUARD_RESTART_S:
-            self.guard.reset()  # following (re)started: the approach shaping may engage again
-        self._guard_t = now
-        inp = self.guard_input(bearing, now)
-        prev = self._guard_out.state if self._guard_out is not None else "clear"
-        if inp is None:
-            self._guard_out = None
-            return vx, vy
-        out = self.guard.step(now, vx, vy, inp)
-        self._guard_out = out
-        self._guard_acting = self._guard_acting + 1 if out.state in ("brake", "retreat", "outrun") else 0
-        if self._guard_acting >= _GUARD_RESET_AFTER:
-            # anti-windup: the law's memory (the paper law's integral) would keep pushing toward the target
+        """A law's horizontal velocity through the separation guard (separation.py, guard.py)."""
+        g = self.separation.command(vx, vy, bearing, self.vehicle, now)
+        if g.reset_law:
             self.controller.reset()
-        if (out.state in ("retreat", "outrun")) != (prev in ("retreat", "outrun")) or (out.state == "outrun") != (prev == "outrun"):
-            what = {
-                "retreat": "backing away",
-                "outrun": "target closing faster than the drone can retreat at max_speed_m_s: full-speed retreat",
-            }.get(out.state, f"{out.state} again")
-            self._out.notes.append(("guard", f"separation guard: {what} (range {inp.range_m:.2f} m, closing {out.closing_speed_m_s:.2f} m/s)"))
-        return out.vx_m_s, out.vy_m_s
+        if g.note is not None:
+            self._out.notes.append(("guard", g.note))
+        return g.vx_m_s, g.vy_m_s
 
     def _peer_guarded(self, vx: float, vy: float, now: float) -> tuple[float, float]:
         """A velocity command through the drone-to-drone guard (services/follower/peers.py)."""
@@ -1082,7 +962,7 @@ class FollowerCore:
             speed_cmd_m_s=_float_or_none(d.speed_cmd_m_s),
             integral_speed_m_s=integral_speed if integral_speed is None or integral_speed >= 0.0 else None,
             integral_sum_m=_float_or_none(d.integral_sum_m),
-            **self._guard_status(now),
+            **(self.separation.status(now) if self.mode == "follow" else {}),
             **self._peer_status(now),
         )
 
@@ -1095,18 +975,6 @@ class FollowerCore:
         if near is not None and _float_ok(near[1]):
             out["peer_distance_m"] = float(near[1])
         r = self._peer_reason
-        if r is not None and self.mode == "follow" and now - r[0] <= _GUARD_RESTART_S:
+        if r is not None and self.mode == "follow" and now - r[0] <= GUARD_RESTART_S:
             out["peer_guard"] = r[1][:128]
-        return out
-
-    def _guard_status(self, now: float) -> dict[str, Any]:
-        """The guard's FollowerStatus fields while following (its last step within _GUARD_RESTART_S)."""
-        g = self._guard_out
-        if g is None or self.mode != "follow" or self._guard_t is None or now - self._guard_t > _GUARD_RESTART_S:
-            return {}
-        out: dict[str, Any] = {"guard": g.state}
-        if _float_ok(g.closing_speed_m_s):
-            out["closing_speed_m_s"] = float(g.closing_speed_m_s)
-        if g.time_to_contact_s is not None and _float_ok(g.time_to_contact_s):
-            out["time_to_contact_s"] = min(float(g.time_to_contact_s), 1e6)
         return out
