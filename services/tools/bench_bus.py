@@ -32,7 +32,7 @@ from schemas.codec import decode, encode, encoding_for
 from services.runtime.bus import Bus
 from services.runtime.config import CommonSettings
 from services.runtime.ports import free_port
-from services.runtime.procs import start_child, stop_process_groups, uwbf_argv
+from services.runtime.procs import busy_core, host_load, start_child, stop_process_groups, uwbf_argv
 from services.runtime.session import open_session
 
 TOPIC = "uwb/measurement"
@@ -136,6 +136,7 @@ def _p(values_s: list[float], q: float) -> float:
 
 
 def run(n_rtt: int, n_burst: int) -> dict:
+    load_before = host_load()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = start_child(uwbf_argv("router", "--listen", endpoint, "--log-level", "warning"), Path(os.devnull))
     echo = subprocess.Popen([sys.executable, "-m", "services.tools.bench_bus", "--serve", endpoint],
@@ -189,6 +190,7 @@ def run(n_rtt: int, n_burst: int) -> dict:
         "gap_not_in_layer_costs_us": None if gap is None else round(gap - costs["per round trip (2 encodes, 2 decodes, 2 copies, 1 message)"], 1),
         "throughput": throughput,
         "payload_bytes": len(plain_payloads[0]),
+        "host": f"{load_before} before, {host_load()} after",
         "path": "process A -> router -> process B (Bus: decode+validate+encode; plain: the payload as is) -> router -> process A, JSON",
     }
 
@@ -230,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--serve", metavar="ENDPOINT", help=argparse.SUPPRESS)
     parser.add_argument("--samples", type=int, default=2000, help="round trips to time on each path (default 2000)")
     parser.add_argument("--burst", type=int, default=20000, help="messages for the throughput run (default 20000)")
+    parser.add_argument("--busy-core", action="store_true", help="hold one core busy during the run (a spinning Python process)")
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ns = parser.parse_args(argv)
     if ns.serve:
@@ -237,12 +240,15 @@ def main(argv: list[str] | None = None) -> int:
     if not 10 <= ns.samples <= 1_000_000 or not 1 <= ns.burst <= 10_000_000:
         print("uwbf bench bus: --samples between 10 and 1000000, --burst between 1 and 10000000", file=sys.stderr)
         return 2
-    result = run(ns.samples, ns.burst)
+    with busy_core(ns.busy_core):
+        result = run(ns.samples, ns.burst)
+    result["busy_core"] = ns.busy_core
     if ns.json:
         print(json.dumps(result))
     else:
         r, z, t = result["round_trip_us"], result["plain_zenoh_round_trip_us"], result["throughput"]
-        print(f"UWB measurement round trip over two processes and a router ({result['payload_bytes']}-byte JSON payload):")
+        print(f"UWB measurement round trip over two processes and a router ({result['payload_bytes']}-byte JSON payload; "
+              f"{result['host']}{', one core held busy' if ns.busy_core else ''}):")
         print(f"  Bus:         p50 {r['p50']} us, p99 {r['p99']} us (n={r['n']}, lost {r['lost']})")
         print(f"  plain Zenoh: p50 {z['p50']} us, p99 {z['p99']} us (n={z['n']}, lost {z['lost']})")
         ok = result["ratio_p50"] is not None and result["ratio_p50"] <= GOAL_RATIO
