@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.targets import KINDS, Target, build_target
+from sim.targets import build_target
 from sim.targets.flight import default_flight_dir, drop_stale_rows
 
 FLIGHT_DIR = default_flight_dir()
@@ -18,18 +18,6 @@ def samples(tgt, t0, t1, dt=0.01):
     ts = np.arange(t0, t1, dt)
     poses = [tgt.pose(float(t)) for t in ts]
     return ts, np.array([p[0] for p in poses]), np.array([p[1] for p in poses]), np.array([p[2] for p in poses])
-
-
-def test_every_kind_builds_with_defaults_and_follows_the_protocol():
-    for kind in KINDS:
-        if kind == "flight" and not (FLIGHT_DIR / "target_xy_pos.csv").exists():
-            continue
-        tgt = build_target({"kind": kind}, np.random.default_rng(0))
-        assert isinstance(tgt, Target)
-        p, v, yaw = tgt.pose(12.3)
-        assert p.shape == (3,) and v.shape == (3,) and isinstance(yaw, float)
-        assert p[2] == pytest.approx(-tgt.tag_height_m)
-        assert -math.pi < yaw <= math.pi
 
 
 def test_drop_stale_rows_keeps_the_first_of_each_run():

@@ -14,7 +14,6 @@ import math
 import numpy as np
 import pytest
 
-from conftest import DATASETS
 from schemas import VehicleSetpoint
 from sim.vehicle import VehicleModel, VehicleParams
 from sim.vehicle.sih import default_dataset_dir, load_session, real_trace, replay_session, step_metrics, takeoff_metrics, yaw_metrics
