@@ -30,6 +30,7 @@ from schemas.keys import ALL_VEHICLES, parse_key, vehicle_key
 from schemas.uwb import UwbMeasurement
 from schemas.vehicle import VehicleEvent, VehicleState
 from services.follower.config import FollowerConfig, load_preset
+from services.follower.controllers import CONTROLLERS
 from services.follower.core import FollowerCore, FollowerOutput
 from services.runtime import CommonSettings, RateLimitedLog, ServiceContext, load_settings, run_service
 
@@ -39,7 +40,7 @@ SERVICE = "follower"
 class FollowerSettings(CommonSettings, kw_only=True):
     """The follower control loop."""
 
-    controller: Annotated[str, msgspec.Meta(description="control law: paper | uwbf")] = "paper"
+    controller: Annotated[str, msgspec.Meta(description=f"control law: {CONTROLLERS.choices()}")] = "paper"
     config: Annotated[str, msgspec.Meta(description="follower configuration: preset name (paper-sim, paper-real) or a TOML path")] = "paper-sim"
     auto_start: Annotated[bool, msgspec.Meta(description="start (arm, take off, follow) without an operator's start: simulation only")] = False
     tick_hz: Annotated[float, msgspec.Meta(gt=0.0, le=100.0, description="setpoint stream and status rate, Hz")] = 10.0
