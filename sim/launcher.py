@@ -1,17 +1,23 @@
-"""`uwbf sim --scenario paper-sim [--speed K] [--out DIR] [--viewer none|record|web] [--devices]`: the main job.
+"""`uwbf sim --scenario paper-sim [--speed K] [--out DIR] [--viewer none|record|web] [--devices] [--vehicles N]`: the main job.
 
-Every input (scenario, target kind, sensor, datasets, controller, preset, speed, ports, run folder) is checked
-before any process starts: a bad one is a one-line error and exit status 2.
+Every input (scenario, target kind, sensor, datasets, controller, preset, speed, vehicles, ports, run folder) is
+checked before any process starts: a bad one is a one-line error and exit status 2.
 
 Starts, as separate processes on a private free loopback endpoint: `uwbf router`, `uwbf sim-world` (bus
 level: it publishes the drivers' keys itself) and `uwbf follower --auto-start --clock sim` (and `uwbf viewer`,
 recording into the run folder, when it exists and --viewer is not none). The launcher subscribes to the bus
 itself and records what the metrics need, shows progress on stderr (percent, ETA, follower mode, range and
-localization error, process health: one updated line on a terminal, a plain line every 10 s otherwise), ends with the scenario (SimClock running = false), stops every process (SIGINT, then SIGTERM, then
-SIGKILL; Ctrl-C too) and writes the same run folder as `uwbf evaluate` (metrics.json, report.md, PNGs), from
+localization error, process health: one updated line on a terminal, a plain line every 10 s otherwise), ends
+with the scenario (SimClock running = false), stops every process (SIGTERM to each process group, SIGKILL
+after 5 s; Ctrl-C too) and writes the same run folder as `uwbf evaluate` (metrics.json, report.md, PNGs), from
 the recorded bus samples, so the metrics code is shared, and prints the paper's checks as a table. Child logs go
 to <run folder>/logs/; the last lines of a child that failed are echoed. `--viewer web` serves the live view on
 fixed ports (web 9090, stream 9876) and prints its link, ``?url=`` included, on stdout; it records too.
+
+``--vehicles N`` (bus level, sim/fleet.py): one sim-world with uav1..uavN on one clock, one follower per vehicle
+(``follower-uavK``, with the drone-to-drone guard ``--peers``), each vehicle judged on its own (run folder
+``uavK/``), then ``fleet.json`` and a fleet report.md (a row per vehicle, the drone-to-drone minimum from truth),
+the same table on stderr, and exit status 1 if a vehicle did not follow. One vehicle is exactly the run above.
 """
 
 from __future__ import annotations
@@ -19,12 +25,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import re
 import shlex
 import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -32,7 +36,7 @@ import warnings
 from pathlib import Path
 
 from services.runtime.ports import free_port, free_udp_port, wait_port
-from services.runtime.procs import stop_process_groups
+from services.runtime.procs import start_child, stop_process_groups, uwbf_argv
 from services.viewer.links import DEFAULT_GRPC_PORT, DEFAULT_WEB_PORT
 from sim.evaluate.cli import OutDirError, check_out_dir
 from sim.evaluate.terminal import progress_line, summary_table, tail
@@ -67,15 +71,13 @@ def scenario_toml(sc: Scenario) -> str:
 
 
 class Child:
-    """One started process, its own process group, its output in a log file."""
+    """One started process, its own process group, its output in ``<log_dir>/<name>.log``."""
 
-    def __init__(self, name: str, argv: list[str], log_dir: Path, env: dict | None = None) -> None:
+    def __init__(self, name: str, argv: list[str], log_dir: Path) -> None:
         self.name = name
         self.argv = argv
         self.log_path = log_dir / f"{name}.log"
-        self._log = open(self.log_path, "w")
-        e = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
-        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=e, start_new_session=True)
+        self.proc = start_child(argv, self.log_path)
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -83,12 +85,7 @@ class Child:
     def stop(self, timeout_s: float = 5.0) -> int | None:
         """SIGTERM to its process group, then SIGKILL after ``timeout_s``; returns the exit status."""
         stop_process_groups([self.proc], timeout_s)
-        self._log.close()
         return self.proc.poll()
-
-
-def uwbf_argv(*args: str) -> list[str]:
-    return [sys.executable, "-m", "services.cli", *args]
 
 
 def viewer_available() -> bool:
