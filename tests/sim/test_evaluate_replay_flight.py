@@ -29,7 +29,7 @@ pytestmark = pytest.mark.skipif(not A.is_dir(), reason="paper-flights dataset no
 
 @pytest.fixture(scope="module")
 def flights():
-    return {A.name: rf.load_flight(A), B.name: rf.load_flight(B)}
+    return {A.name: fl.load_flight(A), B.name: fl.load_flight(B)}
 
 
 @pytest.mark.parametrize("name", [A.name, B.name])
@@ -44,13 +44,13 @@ def test_paper_raw_method_reproduced(flights, name):
 def test_stale_rows_dropped():
     t = np.arange(6) * 0.1
     z = np.zeros((6, 3))
-    f = rf.Flight("x", t, np.array([0.0, 1.5, 1.5, 1.6, 1.6, 1.6]), np.array([0.0, 3.0, 3.0, 3.0, 2.0, 2.0]), np.zeros(6), z, z, z)
+    f = fl.Flight("x", t, np.array([0.0, 1.5, 1.5, 1.6, 1.6, 1.6]), np.array([0.0, 3.0, 3.0, 3.0, 2.0, 2.0]), np.zeros(6), z, z, z)
     # row 0: start-up zero; row 2 repeats row 1 (range and angle); row 3 new range; row 5 repeats row 4
-    assert rf.stale_rows(f).tolist() == [True, False, True, False, False, True]
+    assert fl.stale_rows(f).tolist() == [True, False, True, False, False, True]
 
 
 def test_stale_rows_in_the_real_logs(flights):
-    s = rf.stale_rows(flights[B.name])[rf.FIRST_ROW : rf.LAST_ROW]
+    s = fl.stale_rows(flights[B.name])[fl.FIRST_ROW : fl.LAST_ROW]
     assert 50 < s.sum() < 200  # this flight has long runs of republished values
 
 
@@ -65,7 +65,7 @@ def test_tracker_beats_raw_calibrated_from_other_flight(flights, selections, nam
     f = flights[name]
     model, params, best, _ = selections[name]
     raw = rf.error_metrics(rf.paper_raw_estimate(f), f)
-    trk = rf.error_metrics(rf.run_tracker(f, params, model)["est"], f)
+    trk = rf.error_metrics(fl.run_tracker(f, params, model)["est"], f)
     # honest bound of what it reaches (goal 0.15 m not met: 0.207 / 0.183 m, see docs/beyond-the-paper.md)
     assert trk["rms_m"] <= 0.21
     assert trk["rms_m"] < raw["rms_m"] - 0.06
@@ -77,8 +77,8 @@ def test_tracker_beats_raw_calibrated_from_other_flight(flights, selections, nam
 def test_other_flight_bias_model_reduces_the_error_vs_no_calibration(flights, selections, name):
     f = flights[name]
     model, params, _, _ = selections[name]
-    none = rf.error_metrics(rf.run_tracker(f, params, None)["est"], f)
-    cal = rf.error_metrics(rf.run_tracker(f, params, model)["est"], f)
+    none = rf.error_metrics(fl.run_tracker(f, params, None)["est"], f)
+    cal = rf.error_metrics(fl.run_tracker(f, params, model)["est"], f)
     assert cal["rms_m"] < none["rms_m"] - 0.04
     # the flights' AoA reads about 5.5 deg too low; the fitted constant says so
     assert math.radians(4.0) < model.coef_rad[0] < math.radians(7.0)
