@@ -43,8 +43,6 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     radial_ki: Annotated[float, _m("uwbf: integral gain on the range error along the line of sight, (m/s)/(m s); null: 0 (off)", ge=0.0, le=20.0)] | None = None
     behind_blend_m_s: Annotated[float, _m("uwbf: target speed at which the stand-off point is fully behind the target's velocity, m/s; 0: line of sight only; null: 4", ge=0.0, le=10.0)] | None = None
     behind_from_m_s: Annotated[float, _m("uwbf: the blend behind the target's velocity starts above this target speed, m/s; null: 0.3", ge=0.0, le=5.0)] | None = None
-    takeoff_tolerance_m: Annotated[float, _m("take-off done when |height - flight_height| <= this, m", gt=0.0, le=5.0)] = 0.05
-    takeoff_timeout_s: Annotated[float, _m("land when the take-off height is not reached within this, s", gt=0.0, le=600.0)] = 30.0
     # --- mounting of the UWB module -------------------------------------------------------------------------
     aoa_sign: Annotated[Literal[1, -1], _m("+1: module AoA is + clockwise like FRD yaw; -1: mounted upside down / mirrored")] = 1
     antenna_yaw_offset_rad: Annotated[float, _m("yaw of the antenna face relative to body x (FRD), rad, + clockwise", ge=-math.pi, le=math.pi)] = 0.0
@@ -76,6 +74,8 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     land_after_s: Annotated[float, _m("land when the latest valid UWB sample is older than this, s", gt=0.0, le=600.0)] = 3.0
     vehicle_stale_s: Annotated[float, _m("vehicle state older than this is stale (hover while flying), s", gt=0.0, le=60.0)] = 0.5
     # --- start-up and commands ------------------------------------------------------------------------------
+    takeoff_tolerance_m: Annotated[float, _m("take-off done when |height - flight_height| <= this, m", gt=0.0, le=5.0)] = 0.05
+    takeoff_timeout_s: Annotated[float, _m("land when the take-off height is not reached within this, s", gt=0.0, le=600.0)] = 30.0
     stream_before_offboard_s: Annotated[float, _m("stream setpoints this long before asking for offboard, s", ge=1.0, le=30.0)] = 1.0
     command_timeout_s: Annotated[float, _m("no final result on vehicle/event within this counts as a timeout, s", gt=0.0, le=60.0)] = 5.0
     command_retry_wait_s: Annotated[float, _m("wait after a denied / failed / timed-out command before trying again, s", ge=0.0, le=60.0)] = 1.0
