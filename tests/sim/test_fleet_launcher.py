@@ -12,9 +12,12 @@ from tests.conftest import REPO, uwbf_cmd
 
 
 def test_two_vehicles_both_follow_with_their_own_metrics(procs, tmp_path):
+    import importlib.util
+
     out = tmp_path / "run"
+    viewer = importlib.util.find_spec("rerun") is not None  # the viewer extra: then the view records both vehicles
     p = procs.uwbf("sim", "--vehicles", "2", "--scenario", "paper-sim", "--duration-s", "30", "--speed", "5", "--seed", "3",
-                   "--viewer", "none", "--out", str(out), "--json", "--quiet", "--no-figures")
+                   "--viewer", "record" if viewer else "none", "--out", str(out), "--json", "--quiet", "--no-figures")
     stdout, stderr = p.communicate(timeout=240)
     assert p.returncode == 0, stderr[-3000:]
     lines = [ln for ln in stdout.splitlines() if ln.strip()]
@@ -39,10 +42,13 @@ def test_two_vehicles_both_follow_with_their_own_metrics(procs, tmp_path):
     report = (out / "report.md").read_text()
     assert "fleet of 2" in report and "[uav2](uav2/report.md)" in report and "drone-to-drone minimum" in report
     assert not (out / "metrics.json").exists()  # a fleet's top level holds the fleet, each vehicle its own folder
-    # both followers ran with the drone-to-drone guard, each on its own vehicle
+    # both followers ran, each on its own vehicle, with the drone-to-drone guard
     for name in ("uav1", "uav2"):
         log = (out / "logs" / f"follower-{name}.log").read_text()
-        assert f"vehicle {name}" in log, log[-2000:]
+        assert f"started (vehicle {name}" in log and "peers True" in log, log[-2000:]
+    if viewer:
+        assert "showing vehicle(s) uav1, uav2" in (out / "logs" / "viewer.log").read_text()
+        assert (out / "recording.rrd").stat().st_size > 0
 
 
 @pytest.mark.parametrize("count, words", [("0", ("--vehicles", "0", "1 to 10")), ("abc", ("--vehicles", "'abc'")), ("11", ("--vehicles", "11"))])
