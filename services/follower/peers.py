@@ -64,11 +64,12 @@ class _Peer:
     peer_toward_m_s: float  # the peer's velocity toward this drone
 
 
-def _fresh_peers(own: VehicleState, peers: Mapping[str, VehicleState], now: float, stale_s: float) -> list[_Peer]:
-    """The peers with a state at most ``stale_s`` old and a valid position, nearest first, both carried to now."""
+def _fresh_peers(own: VehicleState, peers: Mapping[str, VehicleState], now: float, stale_s: float) -> list[tuple[float, str, float, float, float, float]]:
+    """(horizontal distance m, vehicle, dx, dy, vx, vy) of the peers with a state at most ``stale_s`` old and a
+    valid position, both positions carried to now (unsorted; plain tuples: this runs per peer per step)."""
     own_dt = max(now - own.stamp, 0.0)
     ox, oy = own.x_m + own.vx_m_s * own_dt, own.y_m + own.vy_m_s * own_dt
-    out: list[_Peer] = []
+    out = []
     for name, p in peers.items():
         age = now - p.stamp
         if age > stale_s or not p.position_valid:
@@ -76,35 +77,34 @@ def _fresh_peers(own: VehicleState, peers: Mapping[str, VehicleState], now: floa
         dt = max(age, 0.0)
         dx, dy = p.x_m + p.vx_m_s * dt - ox, p.y_m + p.vy_m_s * dt - oy
         d = math.hypot(dx, dy)
-        if not math.isfinite(d):
-            continue
-        if d > 1e-6:
-            ex, ey = dx / d, dy / d
-        else:  # on top of each other: away along this drone's heading reversed (any direction will do)
-            ex, ey = math.cos(own.yaw_rad), math.sin(own.yaw_rad)
-        out.append(_Peer(name, d, ex, ey, -(p.vx_m_s * ex + p.vy_m_s * ey)))
-    out.sort(key=lambda q: q.distance_m)
+        if math.isfinite(d):
+            out.append((d, name, dx, dy, p.vx_m_s, p.vy_m_s))
     return out
+
+
+def _peer(own: VehicleState, d: float, name: str, dx: float, dy: float, pvx: float, pvy: float) -> _Peer:
+    if d > 1e-6:
+        ex, ey = dx / d, dy / d
+    else:  # on top of each other: along this drone's heading (any direction will do)
+        ex, ey = math.cos(own.yaw_rad), math.sin(own.yaw_rad)
+    return _Peer(name, d, ex, ey, -(pvx * ex + pvy * ey))
 
 
 def nearest_peer(own: VehicleState, peers: Mapping[str, VehicleState], now: float, stale_s: float = PEER_STALE_S) -> tuple[str, float] | None:
     """(vehicle, horizontal distance m) of the nearest peer with a fresh state, carried to ``now``; None: none."""
     fresh = _fresh_peers(own, peers, now, stale_s)
-    return (fresh[0].vehicle, fresh[0].distance_m) if fresh else None
-
-
-def guard_peers(
-    own: VehicleState, peers: Mapping[str, VehicleState], vx_m_s: float, vy_m_s: float, now: float,
-    max_speed_m_s: float, params: PeerParams = PeerParams(),
-) -> PeerOutput:
-    """The commanded horizontal velocity (world NED, m/s) limited so it never closes on a peer inside
-    ``params.min_distance_m`` (module docstring). ``own``: this drone's latest state; ``peers``: the latest
-    state of each other vehicle by name (this drone's own name must not be among them)."""
-    fresh = _fresh_peers(own, peers, now, params.stale_s)
     if not fresh:
-        return PeerOutput(vx_m_s, vy_m_s, "clear", None)
-    vx, vy = vx_m_s, vy_m_s
-    worst: tuple[float, str, _Peer] | None = None  # (how much the command was cut m/s, state, peer)
+        return None
+    d, name = min(fresh)[:2]
+    return name, d
+
+
+def _limit(
+    own: VehicleState, fresh: list[_Peer], vx: float, vy: float, max_speed_m_s: float, params: PeerParams,
+) -> tuple[float, float, tuple[float, str, _Peer] | None]:
+    """The command limited for each of ``fresh`` (nearest first, a few passes); the limit that cut most
+    (cut m/s, state, peer), None when none did."""
+    worst: tuple[float, str, _Peer] | None = None
     for _ in range(_PASSES):
         changed = False
         for q in fresh:
@@ -126,7 +126,32 @@ def guard_peers(
                 worst = (cut, state, q)
         if not changed:
             break
-    nearest = (fresh[0].vehicle, fresh[0].distance_m)
+    return vx, vy, worst
+
+
+def guard_peers(
+    own: VehicleState, peers: Mapping[str, VehicleState], vx_m_s: float, vy_m_s: float, now: float,
+    max_speed_m_s: float, params: PeerParams = PeerParams(),
+) -> PeerOutput:
+    """The commanded horizontal velocity (world NED, m/s) limited so it never closes on a peer inside
+    ``params.min_distance_m`` (module docstring). ``own``: this drone's latest state; ``peers``: the latest
+    state of each other vehicle by name (this drone's own name must not be among them)."""
+    found = _fresh_peers(own, peers, now, params.stale_s)
+    if not found:
+        return PeerOutput(vx_m_s, vy_m_s, "clear", None)
+    nearest = min(found)[1::-1]  # (vehicle, distance)
+    # a peer farther than anything can close within the horizon cannot limit a command of at most ``speed``:
+    # it is not looked at (the closing speed is at most this drone's speed, now or commanded, plus the peer's)
+    speed = max(math.hypot(own.vx_m_s, own.vy_m_s), math.hypot(vx_m_s, vy_m_s), max_speed_m_s)
+    reach_s = params.response.horizon_s
+    keep = params.min_distance_m + params.margin_m
+    near = [q for q in found if q[0] - keep <= (speed + math.hypot(q[4], q[5])) * reach_s]
+    fresh = sorted((_peer(own, *q) for q in near), key=lambda q: q.distance_m)
+    vx, vy, worst = _limit(own, fresh, vx_m_s, vy_m_s, max_speed_m_s, params)
+    if len(near) < len(found) and math.hypot(vx, vy) > speed:
+        # the limits for the near peers made the command faster than the bound the others were left out on
+        fresh = sorted((_peer(own, *q) for q in found), key=lambda q: q.distance_m)
+        vx, vy, worst = _limit(own, fresh, vx_m_s, vy_m_s, max_speed_m_s, params)
     if worst is None:
         return PeerOutput(vx_m_s, vy_m_s, "clear", nearest)
     _, state, q = worst

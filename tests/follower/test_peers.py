@@ -141,6 +141,26 @@ def test_between_two_peers_the_drone_keeps_away_from_both():
     assert out.vx_m_s <= alone.vx_m_s + 1e-9 and out.vy_m_s <= alone.vx_m_s + 1e-9
 
 
+def test_leaving_out_the_far_peers_gives_the_command_all_peers_give():
+    import random
+
+    from services.follower.peers import _fresh_peers, _limit, _peer
+
+    rnd = random.Random(7)
+    params = PeerParams()
+    acted = 0
+    for _ in range(300):
+        own = _state(0.0, 0.0, rnd.uniform(-3, 3), rnd.uniform(-3, 3), stamp=0.0)
+        peers = {f"uav{i}": _state(rnd.uniform(-30, 30), rnd.uniform(-30, 30), rnd.uniform(-3, 3), rnd.uniform(-3, 3), stamp=0.0)
+                 for i in range(2, 12)}
+        vx, vy = rnd.uniform(-4, 4), rnd.uniform(-4, 4)
+        out = guard_peers(own, peers, vx, vy, 0.0, MAX_SPEED_M_S, params)
+        every = sorted((_peer(own, *q) for q in _fresh_peers(own, peers, 0.0, params.stale_s)), key=lambda q: q.distance_m)
+        ref_vx, ref_vy, worst = _limit(own, every, vx, vy, MAX_SPEED_M_S, params)
+        assert (out.vx_m_s, out.vy_m_s) == (ref_vx, ref_vy)
+        acted += worst is not None
+    assert 20 < acted < 280  # both kinds of case were drawn
+
 # --- in the core: after the law and the target guard, before the speed limit ----------------------------------------
 def _peer_at(rig, x: float, y: float = 0.0, **kw) -> VehicleState:
     return _state(x, y, stamp=rig.t, **kw)
