@@ -161,9 +161,11 @@ def tune(
 
 
 def main(argv: list[str] | None = None) -> int:
+    from services.follower.controllers import CONTROLLERS
+
     ap = argparse.ArgumentParser(prog="uwbf tune", description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper-sim", help="scenario name or .toml path")
-    ap.add_argument("--controller", default="uwbf", choices=["paper", "uwbf"], help="the controller whose gains are searched (default uwbf)")
+    ap.add_argument("--controller", default="uwbf", choices=CONTROLLERS.names(), help="the controller whose gains are searched (default uwbf)")
     ap.add_argument("--config", default=None, help="base follower preset name or TOML path (default: the scenario's)")
     ap.add_argument("--params", default=",".join(GAINS), help="comma-separated config fields to search (default kp,kd,ki)")
     ap.add_argument("--seeds", type=int, default=2, help="seeds tuned on (the scenario's seed and the next ones)")

@@ -227,11 +227,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
 def add_run_arguments(p) -> None:
     """The flags `uwbf evaluate` and `uwbf sim` share: which scenario, its overrides, and the run folder."""
+    from services.follower.controllers import CONTROLLERS
+
     p.add_argument("--scenario", default="paper-sim", help="scenario name (sim/scenarios/NAME.toml) or a .toml path")
     p.add_argument("--seed", type=int, default=None, help="(first) seed (default: the scenario's)")
-    p.add_argument("--controller", default=None, help="controller: paper | uwbf (overrides the scenario)")
+    p.add_argument("--controller", default=None, help=f"controller: {CONTROLLERS.choices()} (overrides the scenario)")
     p.add_argument("--config", default=None, help="follower preset name or TOML path (overrides the scenario)")
-    p.add_argument("--sensor", default=None, help="sensor model (gaussian|firmware|measured) or a TOML file with [sensor]")
+    p.add_argument("--sensor", default=None, help=f"sensor model ({MODELS.choices()}) or a TOML file with [sensor]")
     p.add_argument("--duration-s", dest="duration", type=float, default=None, help="override the scenario's duration, s")
     p.add_argument("--duration", dest="duration", type=float, default=None, help=__import__("argparse").SUPPRESS)  # the old spelling, hidden
     p.add_argument("--out", default=None, help="run folder (default runs/<scenario>-<time>/)")

@@ -9,6 +9,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from schemas import VehicleEvent, VehicleSetpoint
 from services.px4_gateway.refusals import RefusalReporter
 from sim.vehicle import modes as M
@@ -17,10 +19,11 @@ from sim.vehicle.dynamics import AIR, CONTACT, FALL, GROUND
 ARM_DENIED = "Arming denied: Resolve system health failures first"
 DISARM_DENIED = "Disarming denied: not landed"
 
-# MAV_RESULT
-ACK_ACCEPTED = 0
-ACK_TEMPORARILY_REJECTED = 1
-ACK_UNSUPPORTED = 3
+ACK_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+ACK_TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+ACK_UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+# the schemas CommandResult of each (written here, not taken from the gateway's table: the two sides stay independent)
+_RESULT_OF_ACK = {ACK_ACCEPTED: "accepted", ACK_TEMPORARILY_REJECTED: "temporarily_rejected", ACK_UNSUPPORTED: "unsupported"}
 
 
 @dataclass
@@ -31,6 +34,11 @@ class CommandOutcome:
     result: str
     reason: str = ""
     acks: list[int] = field(default_factory=list)
+
+
+def _answer(acks: list[int], reason: str = "") -> CommandOutcome:
+    """PX4's answer of COMMAND_ACKs ``acks`` (MAV_RESULT codes): the last one is the result."""
+    return CommandOutcome(_RESULT_OF_ACK[acks[-1]], reason, acks)
 
 
 class Commander:
@@ -130,7 +138,7 @@ class Commander:
         elif action == "hold":
             out = self._cmd_hold(t)
         else:
-            out = CommandOutcome("unsupported", f"unknown action {action!r}", [ACK_UNSUPPORTED])
+            out = _answer([ACK_UNSUPPORTED], f"unknown action {action!r}")
         self._att = None  # a command may disarm or reset the loops
         self._check_mode(t)
         return out
@@ -161,10 +169,10 @@ class Commander:
 
     def _cmd_arm(self, t: float, force: bool) -> CommandOutcome:
         if self.armed:
-            return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+            return _answer([ACK_ACCEPTED])
         if not (force and self._phase == GROUND) and not self._can_arm(t):
             self._status(t, ARM_DENIED, 2)
-            return CommandOutcome("temporarily_rejected", ARM_DENIED, [ACK_TEMPORARILY_REJECTED])
+            return _answer([ACK_TEMPORARILY_REJECTED], ARM_DENIED)
         self.armed = True
         self._t_arm = t
         hx, hy, hz, _ = self._est_xyz_yaw()
@@ -174,26 +182,26 @@ class Commander:
         self._t_landed = None
         self._reset_loops()
         self._status(t, "Armed by external command", 6)
-        return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+        return _answer([ACK_ACCEPTED])
 
     def _cmd_disarm(self, t: float, force: bool) -> CommandOutcome:
         if not self.armed:
-            return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+            return _answer([ACK_ACCEPTED])
         if self._in_air and not force:
             self._status(t, DISARM_DENIED, 4)
-            return CommandOutcome("temporarily_rejected", DISARM_DENIED, [ACK_TEMPORARILY_REJECTED])
+            return _answer([ACK_TEMPORARILY_REJECTED], DISARM_DENIED)
         self._disarm(t, "Disarmed by external command")
-        return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+        return _answer([ACK_ACCEPTED])
 
     def _cmd_offboard(self, t: float) -> CommandOutcome:
         if self.armed and not self._offboard_available(t):
             # SIH: ACK 0 (mode intention taken), then ACK 1 (the mode cannot run)
-            return CommandOutcome("temporarily_rejected", "offboard setpoint stream not available", [ACK_ACCEPTED, ACK_TEMPORARILY_REJECTED])
+            return _answer([ACK_ACCEPTED, ACK_TEMPORARILY_REJECTED], "offboard setpoint stream not available")
         self._user_mode = M.OFFBOARD
         self._armable_mode = M.OFFBOARD
         self._failsafe = None
         self._set_nav(t, M.OFFBOARD)
-        return CommandOutcome("accepted", "", [ACK_ACCEPTED, ACK_ACCEPTED])
+        return _answer([ACK_ACCEPTED, ACK_ACCEPTED])
 
     def _cmd_land(self, t: float) -> CommandOutcome:
         self._user_mode = M.AUTO_LAND
@@ -202,19 +210,19 @@ class Commander:
         if self.armed and self._phase == GROUND and not self._in_air:
             self._t_landed = t  # already on the ground: the landed auto-disarm applies
         self._set_nav(t, M.AUTO_LAND)
-        return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+        return _answer([ACK_ACCEPTED])
 
     def _cmd_hold(self, t: float) -> CommandOutcome:
         if not self.vehicle_params.has_global_position:
             reason = "Switching to Hold is currently not possible"
             self._status(t, reason, 4)
-            return CommandOutcome("temporarily_rejected", reason, [ACK_TEMPORARILY_REJECTED])
+            return _answer([ACK_TEMPORARILY_REJECTED], reason)
         self._user_mode = M.AUTO_LOITER
         self._armable_mode = M.AUTO_LOITER
         self._failsafe = None
         self._enter_hold()
         self._set_nav(t, M.AUTO_LOITER)
-        return CommandOutcome("accepted", "", [ACK_ACCEPTED])
+        return _answer([ACK_ACCEPTED])
 
     def _event(self, t: float, kind: str, text: str, severity: int | None = None) -> None:
         self._events.append(VehicleEvent(stamp=max(0.0, float(t)), kind=kind, text=text[:256], severity=severity))  # type: ignore[arg-type]

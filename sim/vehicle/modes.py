@@ -7,6 +7,8 @@ custom_mode = (main << 16) | (sub << 24); base_mode = MAV_MODE_FLAG bits (128 ar
 
 from __future__ import annotations
 
+from pymavlink.dialects.v20 import common as mavlink
+
 OFFBOARD = "OFFBOARD"
 POSCTL = "POSCTL"
 ALTCTL = "ALTCTL"
@@ -28,12 +30,12 @@ CUSTOM_MODE: dict[str, int] = {
     AUTO_LAND: 0x06040000,
 }
 
-FLAG_ARMED = 128
-FLAG_MANUAL_INPUT = 64
-FLAG_STABILIZE = 16
-FLAG_GUIDED = 8
-FLAG_AUTO = 4
-FLAG_CUSTOM = 1
+FLAG_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # 128
+FLAG_MANUAL_INPUT = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED  # 64
+FLAG_STABILIZE = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED  # 16
+FLAG_GUIDED = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED  # 8
+FLAG_AUTO = mavlink.MAV_MODE_FLAG_AUTO_ENABLED  # 4
+FLAG_CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # 1
 
 # base_mode without the armed flag (SIH: OFFBOARD 0x11, POSCTL 0x51, AUTO.* 0x1d)
 _BASE: dict[str, int] = {
@@ -46,13 +48,15 @@ _BASE: dict[str, int] = {
 _AUTO_BASE = FLAG_CUSTOM | FLAG_STABILIZE | FLAG_GUIDED | FLAG_AUTO
 
 # landed_state as EXTENDED_SYS_STATE numbers it
-LANDED_STATE_CODE: dict[str, int] = {"undefined": 0, "on_ground": 1, "in_air": 2, "takeoff": 3, "landing": 4}
+LANDED_STATE_CODE: dict[str, int] = {
+    name: getattr(mavlink, "MAV_LANDED_STATE_" + name.upper()) for name in ("undefined", "on_ground", "in_air", "takeoff", "landing")
+}
 
 # MAV_STATE (HEARTBEAT system_status)
-MAV_STATE_UNINIT = 0
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_STATE_CRITICAL = 5
+MAV_STATE_UNINIT = mavlink.MAV_STATE_UNINIT
+MAV_STATE_STANDBY = mavlink.MAV_STATE_STANDBY
+MAV_STATE_ACTIVE = mavlink.MAV_STATE_ACTIVE
+MAV_STATE_CRITICAL = mavlink.MAV_STATE_CRITICAL
 
 # COM_OBL_RC_ACT -> the mode PX4 falls back to on offboard loss
 OFFBOARD_LOSS_ACTION: dict[int, str] = {
