@@ -47,12 +47,21 @@ class CalibrationLike(Protocol):
 
 @dataclass(frozen=True)
 class TrackerParams:
-    """Tracker settings; units in the names. Heights are above the ground at the take-off point."""
+    """Tracker settings; units in the names. Heights are above the ground at the take-off point.
 
-    accel_psd_m2_s3: float = 0.5  # white-acceleration spectral density q (walking person / ground robot)
+    The defaults are the follower's (FOLLOWER_PARAMS: the uwbf law's tracker and the core's guard tracker), for the
+    real device: the two-antenna array reading, PAVRG 10 (the kit's default). The angle sigma and the motion
+    noise were chosen on the paper-real scenario (measured CH5 model), seeds 1-3: aoa sigma 2/6 deg x accel
+    0.1/0.3 (the device's angle error is mostly slow bias, not the 1.5 deg of white-looking noise it shows at
+    rest). The turn-aware two-mode IMM (CV + a manoeuvre mode with 30x the acceleration density) instead of the
+    NIS-triggered widening (maneuver_nis) was chosen on paper-sim seeds 1-10 (worst axis 0.164 -> 0.147 m) and
+    checked on 1001-1010 (0.228 -> 0.162 m); see docs/beyond-the-paper.md.
+    """
+
+    accel_psd_m2_s3: float = 0.1  # white-acceleration spectral density q (walking person / ground robot)
     velocity_tau_s: float | None = None  # None: constant velocity; else velocity decays with this time constant
     range_sigma_m: float = 0.03  # white range noise
-    aoa_sigma_rad: float = math.radians(2.0)  # std of the device's AVERAGED angle output (per-frame: * sqrt(N))
+    aoa_sigma_rad: float = math.radians(6.0)  # std of the device's AVERAGED angle output (per-frame: * sqrt(N))
     average_n: int = 10  # firmware PAVRG (1: raw angles)
     aoa_white_sigma_rad: float = math.radians(0.5)  # white noise on the averaged output (rounding, table), keeps the
     # moving-average model from deconvolving noise it does not have
@@ -73,15 +82,16 @@ class TrackerParams:
     adapt_max: float = 30.0  # the measured noise variances may grow to this times the configured ones (never below)
     init_pos_sigma_m: float = 0.5
     init_vel_sigma_m_s: float = 1.0
-    max_speed_m_s: float = 5.0  # velocity estimate clamped to this (m/s), guards a diverging filter
+    max_speed_m_s: float = 3.0  # velocity estimate clamped to this (m/s): a walking person or a ground robot; faster
+    # estimates are a diverging filter
     # what the angle is: "array" = the two-antenna baseline reading asin(cos(el) sin(az)) (real device);
     # "planar" = the horizontal azimuth atan2(dy, dx) - yaw (the paper's simulated sensor)
     aoa_geometry: str = "array"
     # turn-aware interacting multiple model (two-mode GPB1, see TargetTracker._apply): a manoeuvre mode whose
     # white-acceleration density is ``imm_high_factor`` times accel_psd_m2_s3; None: off (plain CV EKF)
-    imm_high_factor: float | None = None
-    imm_p_enter: float = 0.02  # per-sample probability CV -> manoeuvre
-    imm_p_leave: float = 0.2  # per-sample probability manoeuvre -> CV
+    imm_high_factor: float | None = 30.0
+    imm_p_enter: float = 0.002  # per-sample probability CV -> manoeuvre
+    imm_p_leave: float = 0.3  # per-sample probability manoeuvre -> CV
     # std of the height difference tag - antenna that the drone's height ESTIMATE does not know (a GPS/baro
     # estimate walks by decimetres): the expected slant range is then sqrt(planar^2 + dz^2 + sigma^2), which
     # removes the mean of the planar range's bias (the walk always lengthens the slant range). 0: a known height
@@ -108,26 +118,7 @@ class TrackerParams:
 
 
 # The follower's set (the uwbf law's tracker and the core's guard tracker; FollowerConfig.tracker_* override it).
-# What the tracker must know about the sensor: how the angle is formed (array / planar) and the firmware's
-# moving average. Real device: the two-antenna reading, PAVRG 10 (the kit's default). Chosen on the paper-real
-# scenario (measured CH5 model), seeds 1-3: aoa sigma 2/6 deg x accel 0.1/0.3 (the device's angle error is
-# mostly slow bias, not the 1.5 deg of white-looking noise it shows at rest).
-FOLLOWER_PARAMS = TrackerParams(
-    accel_psd_m2_s3=0.1,
-    range_sigma_m=0.03,
-    aoa_sigma_rad=math.radians(6.0),
-    average_n=10,
-    aoa_cone_rad=math.radians(60.0),
-    aoa_geometry="array",
-    max_speed_m_s=3.0,  # a walking person or a ground robot: faster estimates are a diverging filter
-    # turn-aware two-mode IMM (CV + a manoeuvre mode with 30x the acceleration density) instead of the
-    # NIS-triggered widening (maneuver_nis): chosen on paper-sim seeds 1-10 (worst axis 0.164 -> 0.147 m),
-    # checked on 1001-1010 (0.228 -> 0.162 m); see docs/beyond-the-paper.md
-    maneuver_nis=None,
-    imm_high_factor=30.0,
-    imm_p_enter=0.002,
-    imm_p_leave=0.3,
-)
+FOLLOWER_PARAMS = TrackerParams()
 
 
 def params_from_config(config: Any) -> TrackerParams:

@@ -153,7 +153,7 @@ def test_lost_filter_restarts_on_a_consistent_disagreeing_angle():
     """Same range, another bearing (the filter was lost on its range ring): after reinit_after samples whose
     angle fails the gate, it restarts on the measurement instead of riding the ring forever."""
     rng = np.random.default_rng(8)
-    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, accel_psd_m2_s3=0.01))
+    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, accel_psd_m2_s3=0.01, aoa_sigma_rad=math.radians(2.0), imm_high_factor=None))
     t = run_static(tr, (3.0, 0.0), (0.0, 0.0, -1.0), 0.0, 40, rng)
     az = math.radians(40.0)  # inside the cone, 40 deg away from the estimate, same range
     t = run_static(tr, (3.0 * math.cos(az), 3.0 * math.sin(az)), (0.0, 0.0, -1.0), 0.0, 15, rng, t0=t)
@@ -163,7 +163,8 @@ def test_lost_filter_restarts_on_a_consistent_disagreeing_angle():
 
 def test_noise_adapts_to_a_noisier_sensor():
     rng = np.random.default_rng(9)
-    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, accel_psd_m2_s3=0.01))
+    # a plain CV filter configured for a 2 deg, 3 cm sensor
+    tr = TargetTracker(TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, accel_psd_m2_s3=0.01, aoa_sigma_rad=math.radians(2.0), imm_high_factor=None))
     run_static(tr, (3.0, 0.0), (0.0, 0.0, -1.0), 0.0, 300, rng, sigma_r=0.10, sigma_a=math.radians(10.0))
     assert tr.aoa_scale > 4.0 and tr.range_scale > 3.0  # 10 deg vs 2, 10 cm vs 3: variance x 25 and x 11
     assert tr.stats.rejected < 10
