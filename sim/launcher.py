@@ -29,6 +29,7 @@ import re
 import shlex
 import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -460,12 +461,26 @@ def supervise(run: SimRun) -> None:
             run.px4_end = land_external(run.buses[0], rec, run.stop, log=lambda m: print(m, file=sys.stderr))
 
 
+VIEWER_STOP_S = 15.0  # the viewer logs what it still has queued and flushes its recording before it exits
+WORLD_END_S = 3.0  # a world that published the scenario's end exits by itself within this wall time
+
+
 def stop_all(run: SimRun) -> None:
-    """Stops the followers and the viewer first (the world ends by itself), the router last; echoes the last
-    lines of every child that failed."""
+    """Lets a world that ended exit by itself, stops the other children (all at once; the viewer is given
+    VIEWER_STOP_S to finish its recording), the router last; echoes the last lines of every child that failed."""
     own_router = bool(run.children) and not run.args.attach
-    for c in reversed(run.children[1:] if own_router else run.children):
-        c.stop()
+    rest = run.children[1:] if own_router else run.children
+    if run.ended.is_set():
+        for c in rest:
+            if c.name == "sim-world":
+                try:
+                    c.proc.wait(WORLD_END_S)
+                except subprocess.TimeoutExpired:
+                    pass
+    stop_process_groups([c.proc for c in rest if c.name != "viewer"])
+    for c in rest:
+        if c.name == "viewer":
+            c.stop(VIEWER_STOP_S)
     if run.session is not None:
         for bus in run.buses:
             try:

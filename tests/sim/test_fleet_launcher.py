@@ -38,7 +38,10 @@ def test_two_vehicles_both_follow_with_their_own_metrics(procs, tmp_path):
         assert m["summary"]["vehicle"] == name and m["runs"][0]["mode_sequence"][-1] == "follow"
         assert (out / name / "report.md").is_file() and (out / "logs" / f"follower-{name}.log").is_file()
         assert m["runs"][0]["status_samples"] > 250  # about 10 Hz of status over 30 s: its own follower's, not both
-    assert json.loads((out / "fleet.json").read_text())["followed"] == 2
+    fleet = json.loads((out / "fleet.json").read_text())
+    assert fleet["followed"] == 2
+    # the world ended by itself, every other process (the viewer's recording included) stopped cleanly
+    assert {name: c["exit"] for name, c in fleet["children"].items()} == {name: 0 for name in fleet["children"]}
     report = (out / "report.md").read_text()
     assert "fleet of 2" in report and "[uav2](uav2/report.md)" in report and "drone-to-drone minimum" in report
     assert not (out / "metrics.json").exists()  # a fleet's top level holds the fleet, each vehicle its own folder
