@@ -1,5 +1,6 @@
-"""Property tests: whatever arrives (absurd values, repeats, denials, operator requests in any order), the core
-never crashes, never disarms, never requests offboard from the pilot on its own, and every output is valid."""
+"""Property tests: whatever arrives (absurd values, repeats, denials, operator requests, other vehicles' states in
+any order), the core never crashes (no transition outside the mission table), never disarms, never requests offboard
+from the pilot on its own, and every output is valid."""
 
 from __future__ import annotations
 
@@ -37,6 +38,10 @@ step = st.one_of(
     })),
     st.tuples(st.just("event"), st.sampled_from(["accepted", "accepted", "denied", "failed", "in_progress", "timeout"])),
     st.tuples(st.just("control"), st.sampled_from(["start", "hold", "land"])),
+    st.tuples(st.just("peer"), st.fixed_dictionaries({
+        "vehicle": st.sampled_from(["uav2", "uav3"]), "x_m": floats, "y_m": floats, "vx_m_s": st.floats(-4.0, 4.0),
+        "age_s": st.sampled_from([0.0, 0.3, 2.0, -3.0]),
+    })),
 )
 
 
@@ -62,6 +67,9 @@ def test_core_survives_anything_and_keeps_its_promises(steps, auto_start):
             out = core.on_vehicle_state(msg, t)
         elif kind == "event":
             out = core.on_vehicle_event(VehicleEvent(stamp=t, kind="command_result", command_id=last_cmd_id, result=arg), t)
+        elif kind == "peer":
+            msg = VehicleState(stamp=t - arg["age_s"], x_m=arg["x_m"], y_m=arg["y_m"], z_m=-2.0, vx_m_s=arg["vx_m_s"], vy_m_s=0.0, vz_m_s=0.0)
+            out = core.on_peer_state(arg["vehicle"], msg, t)
         else:
             out = core.on_control(FollowerControl(stamp=t, action=arg), t)
         assert core.mode in MODES

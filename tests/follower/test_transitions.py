@@ -112,3 +112,53 @@ def test_a_start_up_whose_data_goes_stale_falls_back_to_idle(walked):
     for _ in range(15):  # past the 1 s stream before offboard, without UWB
         rig.step(uwb=False)
     assert rig.core.mode == "idle" and walked[-1][:2] == ("arming", "start_unready")
+
+
+def _random_mission(seed: int, steps: int = 160) -> None:
+    """A coherent scripted vehicle with random disturbances: the core must stay inside the table (a transition
+    the table does not list raises InvalidTransition)."""
+    import random
+
+    rnd = random.Random(seed)
+    rig = Rig(auto_start=rnd.random() < 0.5)
+    for _ in range(steps):
+        r = rnd.random()
+        if r < 0.55:
+            rig.step()
+        elif r < 0.62:
+            rig.step(uwb=False)
+        elif r < 0.66:
+            rig.step(state=False)  # a vehicle-state gap
+        elif r < 0.72:
+            rig.control(rnd.choice(["start", "hold", "land"]))
+        elif r < 0.76:
+            rig.flight_mode = rnd.choice(["POSCTL", "AUTO.LOITER", "OFFBOARD", "AUTO.LAND"])
+            rig.step()
+        elif r < 0.79:
+            rig.armed = not rig.armed
+            rig.step()
+        elif r < 0.82:
+            rig.x = rnd.choice([0.0, 40.0])  # inside / outside the geofence
+            rig.step()
+        elif r < 0.84:
+            rig.battery = rnd.choice([0.9, 0.05])
+            rig.step()
+        elif r < 0.88:
+            rig.ack = {a: rnd.choice(["accepted", "denied", "failed"]) for a in ("offboard", "arm", "land", "hold")}
+            rig.step()
+        elif r < 0.92:
+            rig.answer = not rig.answer
+            rig.step()
+        elif r < 0.96:
+            rig.z = rnd.choice([0.0, -2.0, -rig.config.flight_height_m])
+            rig.step()
+        else:
+            for _ in range(rnd.randint(5, 40)):  # time passes without data
+                rig.t = round(rig.t + 0.1, 9)
+                rig.tick()
+        assert rig.core.mode in MODES
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_random_missions_stay_inside_the_table(seed):
+    _random_mission(seed)
