@@ -1,8 +1,11 @@
 """FollowerCore: the follower's mission state machine around a control law. Pure: inputs and ``now`` in, outputs out.
 
 Modes: idle -> (start) arming (stream >= 1 s, offboard, arm) -> takeoff -> follow <-> hover -> landing -> done;
-hold (operator) and pilot (the pilot switched out of OFFBOARD) from the flying modes. World frame local NED,
-heights above the origin (= -z). Time ``now`` in s on the deployment's time base. No I/O, no clock.
+hold (operator) and pilot (the pilot switched out of OFFBOARD) from the flying modes. Where each event leads is
+the table in mission.py; this module decides when an event happens. The law's commands pass the separation guard
+(separation.py), the drone-to-drone guard (peers.py, with other vehicles' states) and the safety limits
+(safety.py). World frame local NED, heights above the origin (= -z). Time ``now`` in s on the deployment's time
+base. No I/O, no clock.
 
 Position hold: take-off, hover (every loss state) and hold send the horizontal position where the state began
 (x, y with a zero velocity feed-forward; in the air carried 0.72 s along the velocity, where PX4's own stop
