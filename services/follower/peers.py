@@ -14,8 +14,9 @@ so the predicted gap stays >= 0: the drone brakes in time, and backs away (opens
 it is inside. The lateral part of the command is kept. The peer is assumed to hold its closing speed: when both
 drones run this guard, each brakes for the whole closing speed, so together they stop short with room to
 spare. With several peers the constraints are applied nearest first, in a few passes (a limit for one peer can
-push the command toward another). A peer that even a full-speed retreat cannot avoid (it closes faster than
-the drone can retreat) gives a full-speed retreat straight away from it ("outrun").
+push the command toward another); a peer farther than anything can close within the prediction horizon is not
+looked at (the command is the same: tests/follower/test_peers.py). A peer that even a full-speed retreat cannot
+avoid (it closes faster than the drone can retreat) gives a full-speed retreat straight away from it ("outrun").
 """
 
 from __future__ import annotations
