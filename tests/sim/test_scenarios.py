@@ -45,3 +45,18 @@ def test_no_shipped_scenario_writes_the_tracker_geometry_itself():
     for n in names():
         sc = load_scenario(n)
         assert "tracker_aoa_geometry" not in sc.follower, n
+
+
+@pytest.mark.parametrize("period_s", [0.1, 0.2])
+def test_the_lockstep_follower_ticks_once_per_uwb_block_of_the_scenario(period_s):
+    import numpy as np
+
+    from sim.evaluate import run_scenario
+
+    doc = _doc({"model": "gaussian", "aoa_geometry": "planar", "block_period_s": period_s})
+    r = run_scenario(parse_scenario({**doc, "duration_s": 3.0}), seed=1)
+    status_t, uwb_t = r.traces.st_t, r.traces.uwb_t
+    assert np.diff(uwb_t) == pytest.approx(period_s)
+    assert np.diff(status_t) == pytest.approx(period_s)
+    # half a block after each block
+    assert (status_t[0] - uwb_t[0]) % period_s == pytest.approx(period_s / 2)
