@@ -7,7 +7,8 @@ uwbf/bench-echo/uwb/measurement; with plain Zenoh it republishes the payload of 
 uwbf/plain-echo/... as it is. Both paths use the same session settings and publisher options (encoding string,
 congestion control DROP, express), so the ratio of their median round trips is the cost of the Bus layer.
 The two are timed alternately, one round trip each, so that a change of the host's load falls on both. The
-Bus's own work per round trip (two encodes and two decodes, each validating) is timed in-process as well.
+Bus's own work per round trip (two encodes and two decodes, each validating) is timed in-process as well, and
+the echo process reports the CPU time each echoed sample cost it on each path.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from services.runtime.session import open_session
 TOPIC = "uwb/measurement"
 PLAIN_OUT, PLAIN_BACK = "uwbf/plain/uwb/measurement", "uwbf/plain-echo/uwb/measurement"
 GOAL_RATIO = 1.3
+WARM_UP = 50  # samples on each path before the timed round trips
 
 
 def _sample(i: int) -> UwbMeasurement:
@@ -50,18 +52,45 @@ def _plain_publisher(session: zenoh.Session, key: str):
                                      congestion_control=zenoh.CongestionControl.DROP, express=True)
 
 
-def serve(endpoint: str) -> int:
+def _cpu_timed(callback, into: list):
+    """``callback`` with the CPU time of its thread in each call appended to ``into`` (s)."""
+    def timed(sample) -> None:
+        c0 = time.thread_time()
+        callback(sample)
+        into.append(time.thread_time() - c0)
+
+    return timed
+
+
+class _CpuTimedSession:
+    """A session as the Bus uses it, whose subscriber callbacks (decode, validate, the handler) are CPU-timed."""
+
+    def __init__(self, session: zenoh.Session, into: list) -> None:
+        self._session = session
+        self._into = into
+
+    def declare_publisher(self, *args, **kwargs):
+        return self._session.declare_publisher(*args, **kwargs)
+
+    def declare_subscriber(self, key, callback):
+        return self._session.declare_subscriber(key, _cpu_timed(callback, self._into))
+
+
+def serve(endpoint: str, timed: int) -> int:
+    """The echo process. At the end, one JSON line: the median CPU time per echoed sample of each path over the
+    ``timed`` round trips after the warm-up samples (the CPU a sample costs here, whatever the scheduling)."""
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
     session = open_session(CommonSettings(connect=[endpoint]))
+    cpu: dict[str, list[float]] = {"bus": [], "plain": []}
     try:
-        bus_in = Bus(session, "bench")
+        bus_in = Bus(_CpuTimedSession(session, cpu["bus"]), "bench")
         bus_out = Bus(session, "bench-echo")
         pub = bus_out.publisher(TOPIC)
         bus_in.subscribe(TOPIC, lambda r: pub.put(r.msg))
         plain_pub = _plain_publisher(session, PLAIN_BACK)
-        plain_sub = session.declare_subscriber(PLAIN_OUT, lambda sample: plain_pub.put(sample.payload))
+        plain_sub = session.declare_subscriber(PLAIN_OUT, _cpu_timed(lambda sample: plain_pub.put(sample.payload), cpu["plain"]))
         print("ready", flush=True)
         stop.wait()
         plain_sub.undeclare()
@@ -70,6 +99,8 @@ def serve(endpoint: str) -> int:
         bus_out.close()
     finally:
         session.close()
+    window = {k: v[WARM_UP:WARM_UP + timed] for k, v in cpu.items()}
+    print(json.dumps({k: round(float(np.median(v)) * 1e6, 1) if v else None for k, v in window.items()}), flush=True)
     return 0
 
 
@@ -139,7 +170,7 @@ def run(n_rtt: int, n_burst: int) -> dict:
     load_before = host_load()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = start_child(uwbf_argv("router", "--listen", endpoint, "--log-level", "warning"), Path(os.devnull))
-    echo = subprocess.Popen([sys.executable, "-m", "services.tools.bench_bus", "--serve", endpoint],
+    echo = subprocess.Popen([sys.executable, "-m", "services.tools.bench_bus", "--serve", endpoint, "--samples", str(n_rtt)],
                             stdout=subprocess.PIPE, text=True, start_new_session=True)
     try:
         echo.stdout.readline()
@@ -157,7 +188,7 @@ def run(n_rtt: int, n_burst: int) -> dict:
             time.sleep(0.5)
             # the same payload bytes for plain Zenoh (made before timing: plain Zenoh has no encoding to do)
             plain_payloads = [encode(_sample(i)) for i in range(n_rtt)]
-            for i in range(50):  # warm-up of both paths
+            for i in range(WARM_UP):
                 pub.put(_sample(10_000_000 + i))
                 plain_pub.put(encode(_sample(10_000_000 + i)))
                 time.sleep(0.002)
@@ -176,6 +207,10 @@ def run(n_rtt: int, n_burst: int) -> dict:
             session.close()
     finally:
         stop_process_groups((echo, router))
+    try:
+        echo_cpu = json.loads(echo.stdout.read().strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        echo_cpu = {"bus": None, "plain": None}
     ratio = round(_p(bus_rtt, 50) / _p(plain_rtt, 50), 2) if bus_rtt and plain_rtt else None
     costs = layer_costs_us()
     gap = round(_p(bus_rtt, 50) - _p(plain_rtt, 50), 1) if bus_rtt and plain_rtt else None
@@ -188,6 +223,8 @@ def run(n_rtt: int, n_burst: int) -> dict:
         # the medians' difference less the Bus's own work: waiting on threads, the host's scheduling
         "gap_us": gap,
         "gap_not_in_layer_costs_us": None if gap is None else round(gap - costs["per round trip (2 encodes, 2 decodes, 2 copies, 1 message)"], 1),
+        # CPU per echoed sample in the echo process (thread time, median): Bus decode+validate+encode+send vs send
+        "echo_cpu_us_per_sample": echo_cpu,
         "throughput": throughput,
         "payload_bytes": len(plain_payloads[0]),
         "host": f"{load_before} before, {host_load()} after",
@@ -236,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ns = parser.parse_args(argv)
     if ns.serve:
-        return serve(ns.serve)
+        return serve(ns.serve, ns.samples)
     if not 10 <= ns.samples <= 1_000_000 or not 1 <= ns.burst <= 10_000_000:
         print("uwbf bench bus: --samples between 10 and 1000000, --burst between 1 and 10000000", file=sys.stderr)
         return 2
@@ -257,6 +294,9 @@ def main(argv: list[str] | None = None) -> int:
         for k, v in result["layer_costs_us"].items():
             print(f"    {k:<62} {v:7.2f}")
         print(f"    {'the rest (threads, scheduling; the difference less the above)':<62} {result['gap_not_in_layer_costs_us']:7.1f}")
+        e = result["echo_cpu_us_per_sample"]
+        print(f"  CPU per echoed sample in the echo process (median thread time, us): Bus {e['bus']}, plain Zenoh {e['plain']}"
+              " (the same work as above, on a cold cache between round trips)")
         print(f"throughput: published {t['publish_rate_msg_s']} msg/s; echoed {t['echoed']}/{t['sent']} at {t['round_trip_rate_msg_s']} msg/s sustained")
     return 0
 

@@ -20,6 +20,8 @@ def test_bus_bench_times_the_bus_against_plain_zenoh_in_one_run():
     assert abs(out["ratio_p50"] - bus["p50"] / plain["p50"]) < 0.01
     costs = out["layer_costs_us"]
     assert 0 < costs["validate"] < costs["encode (validate + JSON)"]
+    echo = out["echo_cpu_us_per_sample"]
+    assert echo["bus"] > 0 and echo["plain"] > 0
     assert out["payload_bytes"] > 100 and out["throughput"]["echoed"] > 0
 
 
