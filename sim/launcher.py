@@ -461,7 +461,7 @@ def supervise(run: SimRun) -> None:
             run.px4_end = land_external(run.buses[0], rec, run.stop, log=lambda m: print(m, file=sys.stderr))
 
 
-VIEWER_STOP_S = 15.0  # the viewer logs what it still has queued and flushes its recording before it exits
+VIEWER_STOP_S = 20.0  # the viewer logs what it still has queued (up to its stop_log_s, 5 s) and flushes its recording
 WORLD_END_S = 3.0  # a world that published the scenario's end exits by itself within this wall time
 
 

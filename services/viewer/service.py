@@ -52,6 +52,7 @@ class ViewerSettings(CommonSettings, kw_only=True):
     aoa_offset_rad: Annotated[float, msgspec.Meta(ge=-3.15, le=3.15, description="UWB antenna yaw offset used to draw the ray, rad")] = 0.0
     queue_max: Annotated[int, msgspec.Meta(ge=10, le=10_000_000, description="samples queued before the oldest are dropped")] = 20000
     flush_period_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0, description="how often the sinks are flushed, s")] = 1.0
+    stop_log_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0, description="on stop: wall time spent logging what is still queued before the recording is closed, s")] = 5.0
     max_speed: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0, description="fastest simulation speed-up the per-key wall-clock budget allows for (samples beyond the expected rates are dropped)")] = 20.0
 
     def __post_init__(self) -> None:
@@ -170,10 +171,12 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
                 flush(rec, 2.0, warn)
                 last_flush = time.monotonic()
     finally:
-        ctx.bus.close()  # no more callbacks; log what is still queued
-        rest = _drain(samples)
-        if rest:
+        ctx.bus.close()  # no more callbacks; log what is still queued, for at most stop_log_s of wall time
+        deadline = time.monotonic() + settings.stop_log_s
+        while time.monotonic() < deadline and (rest := _drain(samples, 500)):
             log_batch(rest)
+        if (left := len(_drain(samples))):
+            ctx.log.warning("stopping: %d queued samples left out of the recording (logging them took over stop_log_s = %.1f s)", left, settings.stop_log_s)
         flush(rec, 5.0, warn)
         try:
             token.undeclare()
