@@ -71,17 +71,21 @@ _YAW_DT_CAP_S = 0.2  # the yaw-rate limit never allows more than this much time'
 _MAX_PEERS = 64  # other vehicles' states kept for the drone-to-drone guard (the stalest goes beyond this)
 
 
+NoteKind = Literal["transition", "rejected", "guard"]
+
+
 @dataclass
 class FollowerOutput:
     """What one input or tick produced: a setpoint to publish, commands to send, the status (ticks only).
 
-    ``notes``: (kind, text) for the service's log; kind "transition" or "rejected".
+    ``notes``: (kind, text) for the service's log: a mode or reason change, a rejected input (logged at a
+    limited rate), a guard starting or stopping to act.
     """
 
     setpoint: VehicleSetpoint | None = None
     commands: list[VehicleCommand] = field(default_factory=list)
     status: FollowerStatus | None = None
-    notes: list[tuple[str, str]] = field(default_factory=list)
+    notes: list[tuple[NoteKind, str]] = field(default_factory=list)
 
 
 @dataclass
