@@ -1,6 +1,7 @@
-"""`uwbf evaluate --scenario NAME [--seeds N] [--seed S] [--controller C] [--config P] [--sensor S] [--versus C[:P]] [--out DIR] [--json]`.
+"""`uwbf evaluate --scenario NAME [--seeds N] [--seed S] [--controller C] [--config P] [--sensor S] [--versus C[:P]] [--jobs N|auto] [--out DIR] [--json]`.
 
-Runs the scenario in lockstep in this process for N seeds (S, S+1, ...; default the scenario's seed), writes
+Runs the scenario in lockstep for N seeds (S, S+1, ...; default the scenario's seed), in this process or spread
+over ``--jobs`` worker processes (same results, same order; sim.evaluate.parallel), writes
 the run folder (metrics.json, report.md, the paper's figures for the first seed) and prints a summary on
 stderr; with ``--json`` prints ONE JSON object on stdout (the summary: each metric {"mean", "worst"}) and
 nothing else there. A bad scenario or setting exits 2 naming it.
@@ -47,6 +48,7 @@ def build_parser(prog: str = "uwbf evaluate") -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="follower config override (repeatable)")
     p.add_argument("--no-write", action="store_true", help="write no run folder")
     p.add_argument("--versus", default=None, metavar="CONTROLLER[:CONFIG]", help="also run this controller (and preset) on the same seeds: side-by-side table and goals")
+    p.add_argument("--jobs", default="1", metavar="N|auto", help="worker processes the seeds are spread over (default 1; auto: one per CPU); same results as 1")
     return p
 
 
@@ -54,8 +56,15 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     from sim.evaluate import resolve, summarize
 
+    from sim.evaluate.parallel import parse_jobs
+
     if args.seeds < 1:
         print("uwbf evaluate: setting `seeds` (--seeds) must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        jobs = parse_jobs(args.jobs)
+    except ValueError as exc:
+        print(f"uwbf evaluate: {exc}", file=sys.stderr)
         return 2
     overrides = {}
     for item in args.set:
@@ -98,8 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     first = sc.seed if args.seed is None else args.seed
     t_wall = time.perf_counter()
     try:
-        results = _run_seeds(sc, first, args.seeds, overrides or None)
-        vresults = _run_seeds(vsc, first, args.seeds, None, label=f"{args.versus}: ") if vsc is not None else None
+        results = _run_seeds(sc, first, args.seeds, overrides or None, jobs=jobs)
+        vresults = _run_seeds(vsc, first, args.seeds, None, label=f"{args.versus}: ", jobs=jobs) if vsc is not None else None
     except ValueError as exc:  # a bad target / sensor / vehicle table
         print(f"uwbf evaluate: {exc}", file=sys.stderr)
         return 2
@@ -134,16 +143,13 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _run_seeds(sc, first: int, n: int, overrides, label: str = "") -> list:
-    """n seeded lockstep runs of ``sc`` from ``first``; one progress line per seed on stderr."""
-    from sim.evaluate import run_scenario
+def _run_seeds(sc, first: int, n: int, overrides, label: str = "", jobs: int = 1) -> list:
+    """n seeded lockstep runs of ``sc`` from ``first`` on ``jobs`` processes; one progress line per seed on stderr."""
+    from sim.evaluate.parallel import run_seeds
 
     results = []
-    for k in range(n):
-        seed = first + k
-        t1 = time.perf_counter()
-        r = run_scenario(sc, seed, config_overrides=overrides)
-        dt = time.perf_counter() - t1
+    for r, dt in run_seeds(sc, [first + k for k in range(n)], overrides, jobs):
+        seed = r.seed
         m = r.metrics
         print(
             f"{label}seed {seed}: loc max x {_f(m['loc_err_max_x_m'])} y {_f(m['loc_err_max_y_m'])} rms {_f(m['loc_err_rms_m'])} m, "
