@@ -220,7 +220,7 @@ def run(n_rtt: int, n_burst: int) -> dict:
         "ratio_p50": ratio,
         "goal_ratio": GOAL_RATIO,
         "layer_costs_us": costs,
-        # the medians' difference less the Bus's own work: waiting on threads, the host's scheduling
+        # the medians' difference less the Bus's own work timed hot: the same work on a cold cache, threads, scheduling
         "gap_us": gap,
         "gap_not_in_layer_costs_us": None if gap is None else round(gap - costs["per round trip (2 encodes, 2 decodes, 2 copies, 1 message)"], 1),
         # CPU per echoed sample in the echo process (thread time, median): Bus decode+validate+encode+send vs send
@@ -293,10 +293,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  the medians differ by {result['gap_us']} us; the Bus's own work per round trip, timed in-process (us):")
         for k, v in result["layer_costs_us"].items():
             print(f"    {k:<62} {v:7.2f}")
-        print(f"    {'the rest (threads, scheduling; the difference less the above)':<62} {result['gap_not_in_layer_costs_us']:7.1f}")
+        print(f"    {'the rest (the same work on a cold cache, threads, scheduling)':<62} {result['gap_not_in_layer_costs_us']:7.1f}")
         e = result["echo_cpu_us_per_sample"]
         print(f"  CPU per echoed sample in the echo process (median thread time, us): Bus {e['bus']}, plain Zenoh {e['plain']}"
-              " (the same work as above, on a cold cache between round trips)")
+              " (the work above as it runs between round trips, caches cold: twice the difference is about the gap)")
         print(f"throughput: published {t['publish_rate_msg_s']} msg/s; echoed {t['echoed']}/{t['sent']} at {t['round_trip_rate_msg_s']} msg/s sustained")
     return 0
 
