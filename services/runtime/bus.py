@@ -214,11 +214,11 @@ class Bus:
         last_encoding: list = [None]  # (Encoding, its text), replaced as one tuple (callbacks may run on several threads)
 
         def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind != _PUT:
-                return
-            key = keyexpr if concrete else str(sample.key_expr)
             payload = sample.payload
             size = len(payload)
+            if size == 0 and sample.kind != _PUT:  # a DELETE has no payload: the kind is read only then
+                return
+            key = keyexpr if concrete else str(sample.key_expr)
             if size > MAX_SAMPLE_BYTES:  # before any copy or decode: a flood of huge samples costs nothing here
                 self.stats.oversize[key] += 1
                 self.warn.warn(f"oversize:{key}", "dropped a %d-byte sample on %s (over %d bytes; %d so far)",

@@ -39,3 +39,14 @@ def test_publishers_block_where_the_key_says_or_where_asked(bus):
     assert congestion(bus.publisher("vehicle/command", block=False)) == zenoh.CongestionControl.DROP
     assert {p.key for p in bus._pubs} >= {"uwbf/uav1/vehicle/command", SIM_CLOCK}  # closed with the bus
 
+
+
+def test_a_delete_is_neither_a_sample_nor_invalid_and_an_empty_put_is_invalid(zsession, bus):
+    got = []
+    bus.subscribe("uwb/measurement", lambda r: got.append(r.msg))
+    key = bus.keys.uwb_measurement
+    zsession.delete(key)
+    zsession.put(key, b"", encoding=encoding_for(UwbMeasurement))
+    zsession.put(key, encode(UwbMeasurement(stamp=1.0, block=1)), encoding=encoding_for(UwbMeasurement))
+    wait_for(lambda: got and bus.stats.invalid[key] == 1, what="the valid sample and the empty one counted")
+    assert len(got) == 1 and bus.stats.received[key] == 1 and bus.stats.invalid[key] == 1
