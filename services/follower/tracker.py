@@ -507,7 +507,7 @@ class TargetTracker:
             return
         pm = self._perm_p
         self.x = self.x[pm]
-        self.P = self.P[pm][:, pm]
+        self.P = self.P[pm][:, pm]  # (not np.ix_: the same values in another memory layout, which changes the products' rounding)
 
     def _h_range(self, frame: _Frame) -> tuple[float, np.ndarray]:
         d0, d1, d2 = float(self.x[0]) - frame.ax, float(self.x[1]) - frame.ay, self.tag_z_ned - frame.az
@@ -564,7 +564,7 @@ class TargetTracker:
         nis_gate = nis if high is None or not math.isfinite(high[5]) else min(nis, high[5])
         if not math.isfinite(nis_gate) or nis_gate > gate:
             return -nis_gate if math.isfinite(nis_gate) else None
-        self._adapt(y, np.array([S[i][i] for i in range(m)]))  # accepted samples only: a lost filter must not talk itself into big noise
+        self._adapt(yl, [S[i][i] for i in range(m)])  # accepted samples only: a lost filter must not talk itself into big noise
         x1, P1 = self._kalman(y, H, R, self.P, PHt, Si, S)
         if high is not None:
             P2, PHt2, S2, S2i, detS2, nis2 = high
@@ -609,7 +609,7 @@ class TargetTracker:
             u0, u1 = c0, c1
         x = u0 * x1 + u1 * x2
         d1, d2 = x1 - x, x2 - x
-        P = u0 * (P1 + np.outer(d1, d1)) + u1 * (P2u + np.outer(d2, d2))
+        P = u0 * (P1 + d1[:, None] * d1) + u1 * (P2u + d2[:, None] * d2)  # the outer products, without np.outer's wrapping
         P += P.T
         P *= 0.5
         self.x, self.P = x, P
@@ -641,13 +641,13 @@ class TargetTracker:
         Pn *= 0.5
         return x, Pn
 
-    def _adapt(self, y: np.ndarray, s_diag: np.ndarray) -> None:
-        """Measured-noise adaptation: each component's normalized innovation squared (clipped against single
-        outliers) pulls its variance factor up or down, never below 1 (the configured sigma)."""
+    def _adapt(self, yl: list[float], sl: list[float]) -> None:
+        """Measured-noise adaptation: each component's normalized innovation squared ``yl[i]**2 / sl[i]`` (the
+        innovation and the diagonal of S; clipped against single outliers) pulls its variance factor up or down,
+        never below 1 (the configured sigma)."""
         a = self.params.adapt_rate
         if a <= 0 or self._adapting is False:
             return
-        yl, sl = y.tolist(), s_diag.tolist()
         r0 = min(yl[0] * yl[0] / max(sl[0], 1e-12), 25.0)
         self.range_scale = min(max(self.range_scale * ((1 - a) + a * r0), 1.0), self.params.adapt_max)
         if len(yl) == 2:
