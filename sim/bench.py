@@ -1,7 +1,9 @@
-"""`uwbf bench evaluate`: how many times faster than real time `uwbf evaluate` runs a scenario, and the
-per-step cost of the vehicle model and of the UWB sensor model. A benchmark, not a test: it prints numbers.
+"""`uwbf bench evaluate`: how many times faster than real time `uwbf evaluate` runs a scenario on one core and
+with its seeds spread over ``--jobs`` processes (default auto: one per CPU), where the time of a world step
+goes (us per 10 ms step, by part), and the per-step cost of the vehicle model and of the UWB sensor model.
+A benchmark, not a test: it prints numbers.
 
-    uwbf bench evaluate [--scenario paper-sim] [--repeat 3] [--steps 20000] [--json]
+    uwbf bench evaluate [--scenario paper-sim] [--controller C] [--config P] [--repeat 7] [--jobs auto] [--steps 20000] [--json]
 """
 
 from __future__ import annotations
@@ -16,6 +18,9 @@ import time
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="uwbf bench evaluate", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", default="paper-sim")
+    p.add_argument("--controller", default=None, help="controller (overrides the scenario)")
+    p.add_argument("--config", default=None, help="follower preset (overrides the scenario)")
+    p.add_argument("--jobs", default="auto", metavar="N|auto", help="processes for the spread run (default auto: os.cpu_count())")
     p.add_argument("--repeat", type=int, default=7, help="evaluate runs (seeds 1..N); median and best are reported")
     p.add_argument("--steps", type=int, default=20000, help="model steps timed per model")
     p.add_argument("--json", action="store_true")
@@ -23,9 +28,19 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     from sim.evaluate import resolve, run_scenario
+    from sim.evaluate.parallel import parse_jobs, run_seeds
+    from sim.scenarios import ScenarioError
     from sim.world import World, follower_config
 
-    sc = resolve(args.scenario)
+    try:
+        jobs = parse_jobs(args.jobs)
+        if args.repeat < 1:
+            raise ValueError(f"setting `repeat` (--repeat) must be >= 1, got {args.repeat}")
+        sc = resolve(args.scenario, controller=args.controller, config=args.config)
+        follower_config(sc)
+    except (ScenarioError, ValueError) as exc:
+        print(f"uwbf bench evaluate: {exc}", file=sys.stderr)
+        return 2
     runs, cpus = [], []
     run_scenario(sc, 1, duration_s=5.0)  # warm-up: imports, caches
     for seed in range(1, args.repeat + 1):
@@ -37,6 +52,15 @@ def main(argv: list[str] | None = None) -> int:
     speedup = sc.duration_s / wall
     cpu = statistics.median(cpus)  # CPU time: what the run costs, whatever else the host is doing
     best = min(cpus)  # the least disturbed run: the code's own cost on a shared host
+    parts = step_breakdown(sc, 1)
+
+    # the same seeds spread over `jobs` processes (the pool's start-up included: what `uwbf evaluate --jobs` costs)
+    n_spread = max(args.repeat, jobs)
+    t0 = time.perf_counter()
+    for _r in run_seeds(sc, list(range(1, n_spread + 1)), None, jobs):
+        pass
+    spread_wall = time.perf_counter() - t0
+    spread_x = n_spread * sc.duration_s / spread_wall
 
     # per-step costs, on the scenario's own models: the vehicle flying in offboard (take-off, then a velocity
     # setpoint stream at 10 Hz, as the follower sends), the sensor on a moving geometry
@@ -87,16 +111,100 @@ def main(argv: list[str] | None = None) -> int:
         "sensor_measure_us": round(sens_us, 2),
         "sensor_model": sensor.model,
         "best_cpu_speedup_x": round(sc.duration_s / best, 1),
-        "goal_speedup_x": 500,
+        "jobs": jobs,
+        "spread_seeds": n_spread,
+        "spread_wall_s": round(spread_wall, 3),
+        "spread_speedup_x": round(spread_x, 1),
+        "spread_speedup_per_job_x": round(spread_x / jobs, 1),
+        "step_us": {k: round(v, 2) for k, v in parts.items()},
+        "goal_speedup_x": GOAL_X,
     }
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"evaluate {sc.name}: {sc.duration_s:.0f} s of sim in {wall:.3f} s wall (median of {args.repeat}) = {speedup:.0f}x real time (goal >= 500x); "
-              f"CPU {cpu:.3f} s = {sc.duration_s / cpu:.0f}x (best run {sc.duration_s / best:.0f}x)")
+        print(f"evaluate {sc.name} ({sc.controller}, {sc.config}), one core: {sc.duration_s:.0f} s of sim in {wall:.3f} s wall (median of {args.repeat}) = "
+              f"{speedup:.0f}x real time (goal >= {GOAL_X}x per core); CPU {cpu:.3f} s = {sc.duration_s / cpu:.0f}x (best run {sc.duration_s / best:.0f}x)")
+        print(f"--jobs {jobs}: {n_spread} seeds in {spread_wall:.3f} s wall = {spread_x:.0f}x real time ({spread_x / jobs:.0f}x per job, pool start-up included)")
+        print("per 10 ms world step (us, fastest of 3 runs of seed 1; nested parts indented, counted in the part above):")
+        for k, v in parts.items():
+            print(f"  {k:<46} {v:7.2f}")
         print(f"vehicle model step ({w.dt_s * 1000:.0f} ms, flying, 10 Hz setpoints): {veh_us:.1f} us; state_estimate: {est_us:.1f} us")
         print(f"UWB sensor ({sensor.model}) measure: {sens_us:.1f} us per block")
     return 0
+
+
+GOAL_X = 1000
+
+# (label, "module:Class.method"): the parts of a lockstep step timed by step_breakdown; a label's leading
+# spaces nest it in the part above (its time is included there)
+_PARTS = [
+    ("world step", "sim.world:World.step"),
+    ("  vehicle dynamics (100 Hz)", "sim.vehicle.model:VehicleModel.step"),
+    ("  vehicle state estimate (50 Hz)", "sim.vehicle.model:VehicleModel.state_estimate"),
+    ("  vehicle truth (50 Hz)", "sim.vehicle.model:VehicleModel.truth"),
+    ("  target truth (50 Hz)", "sim.world:World.target_truth"),
+    ("  UWB sensor (10 Hz)", "sim.world:World.measure"),
+    ("follower on_uwb (10 Hz)", "services.follower.core:FollowerCore.on_uwb"),
+    ("  tracker update", "services.follower.tracker:TargetTracker.update"),
+    ("follower on_vehicle_state (50 Hz)", "services.follower.core:FollowerCore.on_vehicle_state"),
+    ("follower on_vehicle_event", "services.follower.core:FollowerCore.on_vehicle_event"),
+    ("follower tick (10 Hz)", "services.follower.core:FollowerCore.tick"),
+    ("setpoint to the vehicle", "sim.world:World.apply_setpoint"),
+    ("metrics (once per run)", "sim.evaluate:compute_metrics"),
+]
+
+
+def step_breakdown(sc, seed: int, runs: int = 3) -> dict[str, float]:
+    """us per world step of each part of ``run_scenario`` (the fastest of ``runs`` runs: the least disturbed on a
+    shared host), timed by wrapping each part's method for the run (a wrapper costs ~0.2 us a call, counted in
+    the part); "total" is the whole run, "rest" what the top-level parts leave (the loop, the trace recorder)."""
+    import importlib
+
+    import sim.evaluate as ev
+
+    spent: dict[str, float] = {}
+    saved = []
+    for label, ref in _PARTS:
+        mod_name, _, qual = ref.partition(":")
+        owner = importlib.import_module(mod_name)
+        cls_name, _, meth = qual.rpartition(".")
+        if cls_name:
+            owner = getattr(owner, cls_name)
+        else:
+            owner, meth = ev, qual  # a function run_scenario calls by its name in sim.evaluate
+        fn = getattr(owner, meth)
+        saved.append((owner, meth, fn))
+        setattr(owner, meth, _timed(fn, label, spent))
+    best: dict[str, float] | None = None
+    try:
+        for _ in range(runs):
+            spent.clear()
+            c0 = time.perf_counter()
+            ev.run_scenario(sc, seed)
+            total = time.perf_counter() - c0
+            if best is None or total < best["total"]:
+                best = dict(spent, total=total)
+    finally:
+        for owner, meth, fn in saved:
+            setattr(owner, meth, fn)
+    steps = round(sc.duration_s / 0.01)
+    out = {label: best.get(label, 0.0) / steps * 1e6 for label, _ in _PARTS}
+    out["total"] = best["total"] / steps * 1e6
+    out["rest"] = out["total"] - sum(out[label] for label, _ in _PARTS if not label.startswith(" "))
+    return out
+
+
+def _timed(fn, label: str, spent: dict[str, float]):
+    clock = time.perf_counter
+
+    def timed(*a, **kw):
+        c0 = clock()
+        try:
+            return fn(*a, **kw)
+        finally:
+            spent[label] = spent.get(label, 0.0) + (clock() - c0)
+
+    return timed
 
 
 if __name__ == "__main__":
