@@ -13,7 +13,7 @@ import sys
 import threading
 import time
 import uuid
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 import rerun as rr
@@ -23,6 +23,7 @@ from services.runtime import CommonSettings, RateLimitedLog, ServiceContext, loa
 from services.runtime.bus import Received
 from services.runtime.logs import get_logger, setup_logging
 from services.viewer.blueprint import make_blueprint
+from services.viewer.decimate import Decimator
 from services.viewer.links import DEFAULT_GRPC_PORT, DEFAULT_LINK_HOST, grpc_url, live_view_url
 from services.viewer.rates import RateGate
 from services.viewer.scene import SceneLogger
@@ -31,6 +32,7 @@ Port = Annotated[int, msgspec.Meta(ge=1, le=65535)]
 
 # topics the viewer shows (setpoints and vision poses are summarised by follower/status and vehicle/state)
 SHOWN_TOPICS = [t for t in TOPIC_TYPES if t not in ("vehicle/setpoint", "vehicle/vision")]
+PAUSE_S = 1.0  # wall time after which a stream that has not moved on has its held-back last sample logged
 
 
 class ViewerSettings(CommonSettings, kw_only=True):
@@ -54,6 +56,8 @@ class ViewerSettings(CommonSettings, kw_only=True):
     flush_period_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0, description="how often the sinks are flushed, s")] = 1.0
     stop_log_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0, description="on stop: wall time spent logging what is still queued before the recording is closed, s")] = 5.0
     max_speed: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0, description="fastest simulation speed-up the per-key wall-clock budget allows for (samples beyond the expected rates are dropped)")] = 20.0
+    display_hz: Annotated[Annotated[float, msgspec.Meta(ge=0.0, le=1000.0)] | Literal["all"], msgspec.Meta(
+        description="samples per second of sample time logged from each stream faster than this (vehicle state, truth); 0 or all: every sample")] = 10.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -116,6 +120,7 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
     samples: queue.Queue[tuple[Received, float]] = queue.Queue(maxsize=settings.queue_max)
     dropped = 0
     gate = RateGate(max_speed=settings.max_speed)
+    decimator: Decimator[tuple[Received, float]] = Decimator(0.0 if settings.display_hz == "all" else settings.display_hz)
     gate_lock = threading.Lock()
     topics: dict[str, str] = {}
 
@@ -129,11 +134,12 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
                 except ValueError:
                     topic = r.key
                 topics[r.key] = topic
-            admitted = gate.admit(r.key, topic, float(r.msg.stamp), r.received_monotonic)
-        if not admitted:
-            return
+            stamp = float(r.msg.stamp)
+            item = (r, time.time())
+            if not gate.admit(r.key, topic, stamp, r.received_monotonic) or not decimator.offer(r.key, topic, stamp, item):
+                return
         try:
-            samples.put_nowait((r, time.time()))
+            samples.put_nowait(item)
         except queue.Full:
             dropped += 1
             warn.warn("queue", "viewer queue full: dropped %d samples so far", dropped)
@@ -145,6 +151,12 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
     token = ctx.session.liveliness().declare_token(alive_key(ctx.settings.vehicle, "viewer"))
     known: set[str] = set()
     last_flush = time.monotonic()
+
+    def paused_pending(now_wall_s: float) -> list[tuple[Received, float]]:
+        """The held-back last sample of each stream that has not moved on for PAUSE_S (a paused or ended flight)."""
+        with gate_lock:
+            keys = [k for k, (_, (_, wall)) in decimator.pending.items() if now_wall_s - wall >= PAUSE_S]
+            return [got for k in keys if (got := decimator.take_pending(k)) is not None]
 
     def log_batch(batch: list[tuple[Received, float]]) -> None:
         for r, wall in batch:
@@ -166,8 +178,11 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
             if batch:
                 batch += _drain(samples, 1999)
                 log_batch(batch)
-            ctx.health.update({"dropped": dropped, "over_rate": dict(gate.dropped), **logger.stats.as_dict(), "vehicles": sorted(known)})
+            ctx.health.update({"dropped": dropped, "over_rate": dict(gate.dropped), "decimated": decimator.decimated,
+                               **logger.stats.as_dict(), "vehicles": sorted(known)})
             if time.monotonic() - last_flush >= settings.flush_period_s:
+                if paused := paused_pending(time.time()):
+                    log_batch(paused)
                 flush(rec, 2.0, warn)
                 last_flush = time.monotonic()
     finally:
@@ -177,6 +192,9 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
             log_batch(rest)
         if (left := len(_drain(samples))):
             ctx.log.warning("stopping: %d queued samples left out of the recording (logging them took over stop_log_s = %.1f s)", left, settings.stop_log_s)
+        with gate_lock:
+            last = decimator.take_all_pending()
+        log_batch(last)  # each stream's last sample: the recording ends where the flight ended
         flush(rec, 5.0, warn)
         try:
             token.undeclare()
