@@ -21,16 +21,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--controller", default=None, help="controller (overrides the scenario)")
     p.add_argument("--config", default=None, help="follower preset (overrides the scenario)")
     p.add_argument("--jobs", default="auto", metavar="N|auto", help="processes for the spread run (default auto: os.cpu_count())")
+    p.add_argument("--busy-core", action="store_true", help="hold one core busy (a spinning process) while measuring")
     p.add_argument("--repeat", type=int, default=7, help="evaluate runs (seeds 1..N); median and best are reported")
     p.add_argument("--steps", type=int, default=20000, help="model steps timed per model")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(list(argv or []))
-    import numpy as np
-
-    from sim.evaluate import resolve, run_scenario
-    from sim.evaluate.parallel import parse_jobs, run_seeds
+    from sim.evaluate import resolve
+    from sim.evaluate.parallel import parse_jobs
     from sim.scenarios import ScenarioError
-    from sim.world import World, follower_config
+    from sim.world import follower_config
 
     try:
         jobs = parse_jobs(args.jobs)
@@ -41,6 +40,38 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, ValueError) as exc:
         print(f"uwbf bench evaluate: {exc}", file=sys.stderr)
         return 2
+    from services.runtime.procs import busy_core, host_load
+
+    load_before = host_load()
+    with busy_core(args.busy_core):
+        result = _measure(sc, args, jobs)
+    result["host"] = f"{load_before} before, {host_load()} after"
+    result["busy_core"] = args.busy_core
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"host: {result['host']}{', one core held busy' if args.busy_core else ''}")
+    print(f"evaluate {sc.name} ({sc.controller}, {sc.config}), one core: {sc.duration_s:.0f} s of sim in {result['evaluate_wall_s']:.3f} s wall "
+          f"(median of {args.repeat}) = {result['evaluate_speedup_x']:.0f}x real time (goal >= {GOAL_X}x per core); "
+          f"CPU {result['evaluate_cpu_s']:.3f} s = {result['evaluate_cpu_speedup_x']:.0f}x (best run {result['best_cpu_speedup_x']:.0f}x)")
+    print(f"--jobs {jobs}: {result['spread_seeds']} seeds in {result['spread_wall_s']:.3f} s wall = {result['spread_speedup_x']:.0f}x real time "
+          f"(pool start-up included; {result['spread_speedup_per_job_x']:.0f}x per job; CPU per seed {result['spread_cpu_speedup_x']:.0f}x)")
+    print("per 10 ms world step (us, fastest of 3 runs of seed 1; nested parts indented, counted in the part above):")
+    for k, v in result["step_us"].items():
+        print(f"  {k:<46} {v:7.2f}")
+    print(f"vehicle model step (10 ms, flying, 10 Hz setpoints): {result['vehicle_step_us']:.1f} us; state_estimate: {result['vehicle_state_estimate_us']:.1f} us")
+    print(f"UWB sensor ({result['sensor_model']}) measure: {result['sensor_measure_us']:.1f} us per block")
+    return 0
+
+
+def _measure(sc, args, jobs: int) -> dict:
+    """The figures of main (see there), measured on the host as it is."""
+    import numpy as np
+
+    from sim.evaluate import run_scenario
+    from sim.evaluate.parallel import run_seeds
+    from sim.world import World, follower_config
+
     runs, cpus = [], []
     run_scenario(sc, 1, duration_s=5.0)  # warm-up: imports, caches
     for seed in range(1, args.repeat + 1):
@@ -57,8 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     # the same seeds spread over `jobs` processes (the pool's start-up included: what `uwbf evaluate --jobs` costs)
     n_spread = max(args.repeat, jobs)
     t0 = time.perf_counter()
-    for _r in run_seeds(sc, list(range(1, n_spread + 1)), None, jobs):
-        pass
+    spread_cpus = [cpu_s for _r, _wall_s, cpu_s in run_seeds(sc, list(range(1, n_spread + 1)), None, jobs)]
     spread_wall = time.perf_counter() - t0
     spread_x = n_spread * sc.duration_s / spread_wall
 
@@ -116,21 +146,11 @@ def main(argv: list[str] | None = None) -> int:
         "spread_wall_s": round(spread_wall, 3),
         "spread_speedup_x": round(spread_x, 1),
         "spread_speedup_per_job_x": round(spread_x / jobs, 1),
+        "spread_cpu_speedup_x": round(sc.duration_s / statistics.median(spread_cpus), 1),  # a worker's CPU time per seed
         "step_us": {k: round(v, 2) for k, v in parts.items()},
         "goal_speedup_x": GOAL_X,
     }
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print(f"evaluate {sc.name} ({sc.controller}, {sc.config}), one core: {sc.duration_s:.0f} s of sim in {wall:.3f} s wall (median of {args.repeat}) = "
-              f"{speedup:.0f}x real time (goal >= {GOAL_X}x per core); CPU {cpu:.3f} s = {sc.duration_s / cpu:.0f}x (best run {sc.duration_s / best:.0f}x)")
-        print(f"--jobs {jobs}: {n_spread} seeds in {spread_wall:.3f} s wall = {spread_x:.0f}x real time ({spread_x / jobs:.0f}x per job, pool start-up included)")
-        print("per 10 ms world step (us, fastest of 3 runs of seed 1; nested parts indented, counted in the part above):")
-        for k, v in parts.items():
-            print(f"  {k:<46} {v:7.2f}")
-        print(f"vehicle model step ({w.dt_s * 1000:.0f} ms, flying, 10 Hz setpoints): {veh_us:.1f} us; state_estimate: {est_us:.1f} us")
-        print(f"UWB sensor ({sensor.model}) measure: {sens_us:.1f} us per block")
-    return 0
+    return result
 
 
 GOAL_X = 1000

@@ -148,7 +148,7 @@ def _run_seeds(sc, first: int, n: int, overrides, label: str = "", jobs: int = 1
     from sim.evaluate.parallel import run_seeds
 
     results = []
-    for r, dt in run_seeds(sc, [first + k for k in range(n)], overrides, jobs):
+    for r, dt, _cpu in run_seeds(sc, [first + k for k in range(n)], overrides, jobs):
         seed = r.seed
         m = r.metrics
         print(

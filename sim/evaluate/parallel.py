@@ -27,13 +27,14 @@ def parse_jobs(text: str | int) -> int:
     return n
 
 
-def run_one(sc, seed: int, overrides: dict[str, Any] | None) -> tuple[Any, float]:
-    """One seeded run and its wall time, s (the worker's job; importable by name from a fresh process)."""
+def run_one(sc, seed: int, overrides: dict[str, Any] | None) -> tuple[Any, float, float]:
+    """One seeded run, its wall time and its process CPU time, s (the worker's job; importable by name from a
+    fresh process)."""
     from sim.evaluate import run_scenario
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     r = run_scenario(sc, seed, config_overrides=overrides)
-    return r, time.perf_counter() - t0
+    return r, time.perf_counter() - t0, time.process_time() - c0
 
 
 _PRELOAD = ["sim.evaluate", "sim.world", "services.follower.core"]  # imported once by the fork server, not per worker
@@ -47,8 +48,8 @@ def _context():
     return ctx
 
 
-def run_seeds(sc, seeds: list[int], overrides: dict[str, Any] | None = None, jobs: int = 1) -> Iterator[tuple[Any, float]]:
-    """Yields (RunResult, wall s) for each seed, in the order of ``seeds``; on ``jobs`` processes when > 1."""
+def run_seeds(sc, seeds: list[int], overrides: dict[str, Any] | None = None, jobs: int = 1) -> Iterator[tuple[Any, float, float]]:
+    """Yields (RunResult, wall s, CPU s) for each seed, in the order of ``seeds``; on ``jobs`` processes when > 1."""
     jobs = min(int(jobs), len(seeds))
     if jobs <= 1:
         for seed in seeds:
