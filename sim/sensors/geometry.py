@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from services.geometry import quat_from_euler  # the one (w, x, y, z) of ZYX Euler angles; re-exported for the tests
+
 
 def quat_to_matrix(q) -> np.ndarray:
     """Rotation matrix (3x3) of the unit quaternion (w, x, y, z): v_world = R @ v_body."""
@@ -26,19 +28,6 @@ def quat_to_matrix(q) -> np.ndarray:
             [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
-    )
-
-
-def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
-    """(w, x, y, z) of the ZYX (yaw, pitch, roll) Euler angles, body FRD -> world NED."""
-    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
-    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
-    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
     )
 
 
@@ -81,3 +70,6 @@ def baseline_angle(d_ant) -> float:
     if r == 0.0:
         return 0.0
     return math.asin(max(-1.0, min(1.0, y / r)))
+
+
+__all__ = ["antenna_frame_xyz", "azimuth_elevation", "baseline_angle", "quat_from_euler", "quat_to_matrix", "to_antenna_frame"]
