@@ -86,7 +86,7 @@ def _measure(sc, args, jobs: int) -> dict:
     parts = step_breakdown(sc, 1)
 
     # the same seeds spread over `jobs` processes (the pool's start-up included: what `uwbf evaluate --jobs` costs)
-    n_spread = max(args.repeat, jobs)
+    n_spread = max(args.repeat, 4 * jobs)  # enough seeds per worker that the start-up does not dominate
     t0 = time.perf_counter()
     spread_cpus = [cpu_s for _r, _wall_s, cpu_s in run_seeds(sc, list(range(1, n_spread + 1)), None, jobs)]
     spread_wall = time.perf_counter() - t0

@@ -40,6 +40,14 @@ def run_one(sc, seed: int, overrides: dict[str, Any] | None) -> tuple[Any, float
 _PRELOAD = ["sim.evaluate", "sim.world", "services.follower.core"]  # imported once by the fork server, not per worker
 
 
+def warm_up(sc) -> None:
+    """A worker's start: one short run of ``sc`` (its lazy imports and first calls), so that the seeds' own
+    runs, and the real-time factor printed for each, are the warm ones a single process sees after its first."""
+    from sim.evaluate import run_scenario
+
+    run_scenario(sc.with_overrides(duration_s=min(1.0, sc.duration_s)), sc.seed)
+
+
 def _context():
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return multiprocessing.get_context("spawn")
@@ -57,7 +65,7 @@ def run_seeds(sc, seeds: list[int], overrides: dict[str, Any] | None = None, job
         return
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=_context()) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=_context(), initializer=warm_up, initargs=(sc,)) as pool:
         futures = [pool.submit(run_one, sc, seed, overrides) for seed in seeds]
         try:
             for fut in futures:
