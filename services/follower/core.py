@@ -170,12 +170,17 @@ def _in_flight(v: VehicleState) -> bool:
 
 def _float_or_none(v: Any) -> float | None:
     """``v`` as a float when it is a finite number within +-1e9, else None."""
+    if v is None:
+        return None
+    if type(v) is float:  # the usual case (NaN fails the comparison, as an infinity does)
+        return v if -1e9 <= v <= 1e9 else None
     return float(v) if _float_ok(v) else None
 
 
 def _float_ok(v: Any) -> bool:
-    if type(v) is float:  # the usual case, without the isinstance checks
-        return math.isfinite(v) and abs(v) <= 1e9
+    """``v`` is a finite int or float (not a bool) within +-1e9."""
+    if type(v) is float:  # the usual case, without the isinstance checks (NaN fails the comparison)
+        return -1e9 <= v <= 1e9
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and abs(v) <= 1e9
 
 
@@ -208,7 +213,7 @@ class FollowerCore:
         self._hover_cause: HoverCause = ""
         self._land_at: float | None = None  # land at this time (after a geofence hover)
         self._home_xy: tuple[float, float] | None = None
-        self._diag: ControllerDiagnostics = NO_DIAGNOSTICS  # the law's latest diagnostics
+        self._diag_fields: dict[str, Any] = self._status_fields(NO_DIAGNOSTICS)  # the law's latest, as status fields
         self._fc_said: tuple[float, str] | None = None  # (now, text) of the latest failsafe / warning
         # the separation guard under every law, with the measured ranges and the target tracker it reads
         self.separation = TargetSeparation(config, self.controller)
@@ -877,7 +882,7 @@ class FollowerCore:
         c = self.config
         v = self.vehicle
         d = cmd.diagnostics if cmd.diagnostics is not None else NO_DIAGNOSTICS
-        self._diag = d
+        self._diag_fields = self._status_fields(d)  # once per command, not per status
         vx, vy = cmd.vx_m_s, cmd.vy_m_s
         x, y = cmd.x_m, cmd.y_m
         if vx is None or vy is None or not (_float_ok(vx) and _float_ok(vy)):
@@ -933,11 +938,6 @@ class FollowerCore:
 
     # --- status ---------------------------------------------------------------------------------------------
     def _status(self, now: float) -> FollowerStatus:
-        d = self._diag
-        cov = d.target_cov_m2
-        if not (isinstance(cov, (tuple, list)) and len(cov) == 3 and all(_float_ok(e) for e in cov)):
-            cov = None
-        integral_speed = _float_or_none(d.integral_speed_m_s)
         sp = self._stream.last_sp if self._stream.on and not self._gap.active else None
         age = self.measurement_age_s(now)
         vage = None if self.vehicle is None else now - self.vehicle.stamp
@@ -956,22 +956,34 @@ class FollowerCore:
             rejected_inputs=self.rejected_inputs,
             control_id=self.control_id,
             control_result=self.control_result,
-            planar_range_m=_float_or_none(d.measured_planar_range_m),
-            control_range_m=_float_or_none(d.control_range_m),
-            range_error_m=_float_or_none(d.range_error_m),
-            aoa_rad=_float_or_none(d.aoa_rad),
-            theta_rad=_float_or_none(d.theta_rad),
-            target_x_m=_float_or_none(d.target_x_m),
-            target_y_m=_float_or_none(d.target_y_m),
-            target_cov_m2=None if cov is None else tuple(float(e) for e in cov),
-            target_vx_m_s=_float_or_none(d.target_vx_m_s),
-            target_vy_m_s=_float_or_none(d.target_vy_m_s),
-            speed_cmd_m_s=_float_or_none(d.speed_cmd_m_s),
-            integral_speed_m_s=integral_speed if integral_speed is None or integral_speed >= 0.0 else None,
-            integral_sum_m=_float_or_none(d.integral_sum_m),
+            **self._diag_fields,
             **(self.separation.status(now) if self.mode == "follow" else {}),
             **self._peer_status(now),
         )
+
+    @staticmethod
+    def _status_fields(d: ControllerDiagnostics) -> dict[str, Any]:
+        """The law's diagnostics as FollowerStatus fields: finite numbers within +-1e9 only (a law may fill numpy
+        floats or nonsense), the covariance a 3-tuple of them, the integral speed a magnitude."""
+        cov = d.target_cov_m2
+        if not (isinstance(cov, (tuple, list)) and len(cov) == 3 and all(_float_ok(e) for e in cov)):
+            cov = None
+        integral_speed = _float_or_none(d.integral_speed_m_s)
+        return {
+            "planar_range_m": _float_or_none(d.measured_planar_range_m),
+            "control_range_m": _float_or_none(d.control_range_m),
+            "range_error_m": _float_or_none(d.range_error_m),
+            "aoa_rad": _float_or_none(d.aoa_rad),
+            "theta_rad": _float_or_none(d.theta_rad),
+            "target_x_m": _float_or_none(d.target_x_m),
+            "target_y_m": _float_or_none(d.target_y_m),
+            "target_cov_m2": None if cov is None else tuple(float(e) for e in cov),
+            "target_vx_m_s": _float_or_none(d.target_vx_m_s),
+            "target_vy_m_s": _float_or_none(d.target_vy_m_s),
+            "speed_cmd_m_s": _float_or_none(d.speed_cmd_m_s),
+            "integral_speed_m_s": integral_speed if integral_speed is None or integral_speed >= 0.0 else None,
+            "integral_sum_m": _float_or_none(d.integral_sum_m),
+        }
 
     def _peer_status(self, now: float) -> dict[str, Any]:
         """peer_distance_m (whenever peers are known) and peer_guard (its last step while following)."""
