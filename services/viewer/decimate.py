@@ -19,6 +19,7 @@ from typing import Generic, Iterable, TypeVar
 
 from services.viewer.rates import EXPECTED_HZ
 
+DEFAULT_DISPLAY_HZ = 10.0  # the viewer's display rate: a pose or a plot reads well at 10 Hz
 RESTART_S = 1.0  # a stamp this far behind the last logged one starts the key's slots again
 SLOT_EPS = 1e-3  # of a slot: a stamp this close below a slot's start counts in that slot (float rounding of k * dt)
 

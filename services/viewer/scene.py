@@ -4,6 +4,10 @@
 the receive wall time comes as an argument). Frames: world = local NED (m), body = FRD; the 3-D view uses
 ViewCoordinates RIGHT_HAND_Z_DOWN. Timelines: ``sim_time`` (the sample's own ``stamp``, s, as a duration:
 simulation time in simulation, UTC seconds on hardware) and ``wall`` (receive time, UTC timestamp).
+
+The plots' scalars are gathered and sent as one column per plot (``rr.send_columns``) once ``plot_batch_s`` of
+receive time has passed, or when the caller calls ``flush_plots()`` (at a pause and before closing): one Rerun
+call per plot instead of one per value. Everything else is logged as it comes.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import collections
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 import rerun as rr
 
 from schemas import (
@@ -29,6 +34,7 @@ from schemas import (
 from schemas.keys import parse_key
 from services.viewer.paths import WORLD, VehiclePaths
 
+DEFAULT_PLOT_BATCH_S = 0.5  # plots half a second behind the 3-D view read as live
 AOA_GUIDE_DEG = 15.0  # the paper's +-15 deg cone where the UWB angle is good
 
 DRONE_COLOR = (40, 120, 255)
@@ -80,7 +86,8 @@ class SceneLogger:
     """Logs samples of every vehicle to ``rec``.
 
     trail_points: points kept per trail; trail_period_s: at most one trail update per this much sample time;
-    aoa_sign, aoa_offset_rad: the UWB mounting used to draw the ray (bearing = yaw + sign * AoA + offset).
+    aoa_sign, aoa_offset_rad: the UWB mounting used to draw the ray (bearing = yaw + sign * AoA + offset);
+    plot_batch_s: receive time over which plot values are gathered before they are sent (0: each one at once).
     """
 
     def __init__(
@@ -90,14 +97,20 @@ class SceneLogger:
         trail_period_s: float = 0.2,
         aoa_sign: float = 1.0,
         aoa_offset_rad: float = 0.0,
+        plot_batch_s: float = 0.0,
     ) -> None:
         self.rec = rec
         self.trail_points = trail_points
         self.trail_period_s = trail_period_s
         self.aoa_sign = aoa_sign
         self.aoa_offset_rad = aoa_offset_rad
+        self.plot_batch_s = plot_batch_s
         self.vehicles: dict[str, _Vehicle] = {}
         self.stats = SceneStats()
+        self._stamp = 0.0
+        self._wall = 0.0
+        self._plots: dict[str, tuple[list[float], list[float], list[float]]] = {}  # path -> stamps, walls, values
+        self._plots_since: float | None = None  # receive time of the oldest value not sent
         rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
 
     # --- set-up of a newly seen vehicle ------------------------------------------------------------------
@@ -148,8 +161,11 @@ class SceneLogger:
             self.stats.skipped[parsed.topic] += 1
             return False
         v = self._vehicle(parsed.vehicle)
-        self.rec.set_time("sim_time", duration=float(msg.stamp))
-        self.rec.set_time("wall", timestamp=float(wall_s))
+        if self._plots_since is not None and wall_s - self._plots_since >= self.plot_batch_s:
+            self.flush_plots()
+        self._stamp, self._wall = float(msg.stamp), float(wall_s)
+        self.rec.set_time("sim_time", duration=self._stamp)
+        self.rec.set_time("wall", timestamp=self._wall)
         topic = parsed.topic
         if isinstance(msg, VehicleState):
             self._state(v, msg)
@@ -177,12 +193,36 @@ class SceneLogger:
         self.stats.logged[type(msg).TYPE_NAME] += 1
         return True
 
+    # --- plots ---------------------------------------------------------------------------------------------
+    def _scalar(self, path: str, value: float) -> None:
+        """One plot value at the current sample's times (sent by flush_plots)."""
+        if self.plot_batch_s <= 0.0:
+            self.rec.log(path, rr.Scalars([value]))
+            return
+        col = self._plots.get(path)
+        if col is None:
+            col = self._plots[path] = ([], [], [])
+        col[0].append(self._stamp)
+        col[1].append(self._wall)
+        col[2].append(value)
+        if self._plots_since is None:
+            self._plots_since = self._wall
+
+    def flush_plots(self) -> None:
+        """Sends the plot values gathered so far, one column per plot."""
+        for path, (stamps, walls, values) in self._plots.items():
+            # numpy columns: Rerun converts a list element by element (100 values: 5 ms as lists, 0.5 ms as arrays)
+            self.rec.send_columns(path, indexes=[rr.TimeColumn("sim_time", duration=np.asarray(stamps)), rr.TimeColumn("wall", timestamp=np.asarray(walls))],
+                                  columns=rr.Scalars.columns(scalars=np.asarray(values)))
+        self._plots.clear()
+        self._plots_since = None
+
     # --- per message type --------------------------------------------------------------------------------
     def _state(self, v: _Vehicle, s: VehicleState) -> None:
         p = v.paths
         w, x, y, z = s.q
         self.rec.log(p.drone, rr.Transform3D(translation=[s.x_m, s.y_m, s.z_m], quaternion=rr.Quaternion(xyzw=[x, y, z, w])))
-        self.rec.log(p.height_actual, rr.Scalars([-s.z_m]))
+        self._scalar(p.height_actual, -s.z_m)
         v.drone_trail.append((s.x_m, s.y_m, s.z_m))
         if v.drone_trail_logged_at is None or s.stamp - v.drone_trail_logged_at >= self.trail_period_s or s.stamp < v.drone_trail_logged_at:
             v.drone_trail_logged_at = s.stamp
@@ -207,11 +247,11 @@ class SceneLogger:
     def _uwb(self, v: _Vehicle, m: UwbMeasurement) -> None:
         p = v.paths
         if m.range_m is not None:
-            self.rec.log(p.range_measured, rr.Scalars([m.range_m]))
+            self._scalar(p.range_measured, m.range_m)
         if m.aoa_rad is not None:
-            self.rec.log(p.aoa_measured, rr.Scalars([math.degrees(m.aoa_rad)]))
-            self.rec.log(p.aoa_plus15, rr.Scalars([AOA_GUIDE_DEG]))
-            self.rec.log(p.aoa_minus15, rr.Scalars([-AOA_GUIDE_DEG]))
+            self._scalar(p.aoa_measured, math.degrees(m.aoa_rad))
+            self._scalar(p.aoa_plus15, AOA_GUIDE_DEG)
+            self._scalar(p.aoa_minus15, -AOA_GUIDE_DEG)
         s = v.state
         if s is not None and m.range_m is not None and m.aoa_rad is not None:
             bearing = s.yaw_rad + self.aoa_sign * m.aoa_rad + self.aoa_offset_rad  # NED, + clockwise (eq. 8)
@@ -227,19 +267,19 @@ class SceneLogger:
     def _status(self, v: _Vehicle, st: FollowerStatus) -> None:
         p = v.paths
         if st.planar_range_m is not None:
-            self.rec.log(p.range_planar, rr.Scalars([st.planar_range_m]))
+            self._scalar(p.range_planar, st.planar_range_m)
             if st.range_error_m is not None:
-                self.rec.log(p.range_wanted, rr.Scalars([st.planar_range_m - st.range_error_m]))
+                self._scalar(p.range_wanted, st.planar_range_m - st.range_error_m)
         if st.z_cmd_m is not None:
-            self.rec.log(p.height_wanted, rr.Scalars([-st.z_cmd_m]))
+            self._scalar(p.height_wanted, -st.z_cmd_m)
         if st.speed_cmd_m_s is not None:
-            self.rec.log(p.speed_cmd, rr.Scalars([st.speed_cmd_m_s]))
+            self._scalar(p.speed_cmd, st.speed_cmd_m_s)
         if st.target_x_m is not None and st.target_y_m is not None:
             z = v.target.z_m if v.target is not None else 0.0
             self.rec.log(p.target_estimate, rr.Points3D([[st.target_x_m, st.target_y_m, z]]))
             if v.target is not None:
-                self.rec.log(p.error_x, rr.Scalars([st.target_x_m - v.target.x_m]))
-                self.rec.log(p.error_y, rr.Scalars([st.target_y_m - v.target.y_m]))
+                self._scalar(p.error_x, st.target_x_m - v.target.x_m)
+                self._scalar(p.error_y, st.target_y_m - v.target.y_m)
         if st.vx_cmd_m_s is not None and st.vy_cmd_m_s is not None and v.state is not None:
             s = v.state
             self.rec.log(p.velocity_cmd, rr.Arrows3D(origins=[[s.x_m, s.y_m, s.z_m]], vectors=[[st.vx_cmd_m_s, st.vy_cmd_m_s, 0.0]]))

@@ -23,10 +23,10 @@ from services.runtime import CommonSettings, RateLimitedLog, ServiceContext, loa
 from services.runtime.bus import Received
 from services.runtime.logs import get_logger, setup_logging
 from services.viewer.blueprint import make_blueprint
-from services.viewer.decimate import Decimator
+from services.viewer.decimate import DEFAULT_DISPLAY_HZ, Decimator
 from services.viewer.links import DEFAULT_GRPC_PORT, DEFAULT_LINK_HOST, grpc_url, live_view_url
 from services.viewer.rates import RateGate
-from services.viewer.scene import SceneLogger
+from services.viewer.scene import DEFAULT_PLOT_BATCH_S, SceneLogger
 
 Port = Annotated[int, msgspec.Meta(ge=1, le=65535)]
 
@@ -55,9 +55,10 @@ class ViewerSettings(CommonSettings, kw_only=True):
     queue_max: Annotated[int, msgspec.Meta(ge=10, le=10_000_000, description="samples queued before the oldest are dropped")] = 20000
     flush_period_s: Annotated[float, msgspec.Meta(gt=0.0, le=60.0, description="how often the sinks are flushed, s")] = 1.0
     stop_log_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0, description="on stop: wall time spent logging what is still queued before the recording is closed, s")] = 5.0
+    plot_batch_s: Annotated[float, msgspec.Meta(ge=0.0, le=10.0, description="receive time over which plot values are gathered and sent as one column per plot, s (0: each value at once)")] = DEFAULT_PLOT_BATCH_S
     max_speed: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0, description="fastest simulation speed-up the per-key wall-clock budget allows for (samples beyond the expected rates are dropped)")] = 20.0
     display_hz: Annotated[Annotated[float, msgspec.Meta(ge=0.0, le=1000.0)] | Literal["all"], msgspec.Meta(
-        description="samples per second of sample time logged from each stream faster than this (vehicle state, truth); 0 or all: every sample")] = 10.0
+        description="samples per second of sample time logged from each stream faster than this (vehicle state, truth); 0 or all: every sample")] = DEFAULT_DISPLAY_HZ
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -116,7 +117,7 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
     """Subscribes, then logs queued samples until stopped; flushes the sinks periodically and at the end."""
     settings: ViewerSettings = ctx.settings
     warn = RateLimitedLog(ctx.log)
-    logger = SceneLogger(rec, settings.trail_points, settings.trail_period_s, settings.aoa_sign, settings.aoa_offset_rad)
+    logger = SceneLogger(rec, settings.trail_points, settings.trail_period_s, settings.aoa_sign, settings.aoa_offset_rad, settings.plot_batch_s)
     samples: queue.Queue[tuple[Received, float]] = queue.Queue(maxsize=settings.queue_max)
     dropped = 0
     gate = RateGate(max_speed=settings.max_speed)
@@ -178,11 +179,12 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
             if batch:
                 batch += _drain(samples, 1999)
                 log_batch(batch)
-            ctx.health.update({"dropped": dropped, "over_rate": dict(gate.dropped), "decimated": decimator.decimated,
-                               **logger.stats.as_dict(), "vehicles": sorted(known)})
             if time.monotonic() - last_flush >= settings.flush_period_s:
                 if paused := paused_pending(time.time()):
                     log_batch(paused)
+                logger.flush_plots()
+                ctx.health.update({"dropped": dropped, "over_rate": dict(gate.dropped), "decimated": decimator.decimated,
+                                   **logger.stats.as_dict(), "vehicles": sorted(known)})
                 flush(rec, 2.0, warn)
                 last_flush = time.monotonic()
     finally:
@@ -195,6 +197,7 @@ def run_viewer(ctx: ServiceContext, rec: rr.RecordingStream) -> None:
         with gate_lock:
             last = decimator.take_all_pending()
         log_batch(last)  # each stream's last sample: the recording ends where the flight ended
+        logger.flush_plots()
         flush(rec, 5.0, warn)
         try:
             token.undeclare()
