@@ -231,3 +231,35 @@ def test_viewer_logs_a_flood_at_the_expected_rate_not_whole(procs, router, bus, 
     # worth to start with
     assert 30 <= rows <= 30 + 20 + 20 * (sent_s + 1.0), (rows, sent_s)
     pub.undeclare()
+
+
+def test_viewer_records_50_hz_state_at_the_display_rate_and_the_last_sample(procs, router, bus, tmp_path):
+    """4 s of 50 Hz vehicle state, sent as fast as the bus takes it: the recording holds one state per 0.1 s of
+    sample time (display_hz 10) and, after SIGTERM, the last state too (the recording ends where the flight did)."""
+    path = tmp_path / "decimated.rrd"
+    viewer = procs.start(uwbf_cmd("viewer", "--connect", router, "--save", str(path), "--flush-period-s", "0.2"))
+    wait_for(lambda: alive(bus.session, "uwbf/*/alive/viewer"), timeout_s=20, what="the viewer's liveliness token")
+    key = "uwbf/uav1/vehicle/state"
+    pub = bus.session.declare_publisher(key, encoding=zenoh.Encoding(encoding_for(VehicleState)), congestion_control=zenoh.CongestionControl.BLOCK)
+    stamps = [20.0 + 0.02 * k for k in range(199)]  # 20.00 .. 23.96 s
+    for t in stamps:
+        pub.put(encode(VehicleState(stamp=t, x_m=t - 20.0, y_m=0.0, z_m=-2.0, vx_m_s=1.0, vy_m_s=0.0, vz_m_s=0.0, armed=True, flight_mode="OFFBOARD")))
+        time.sleep(0.001)
+    p = VehiclePaths("uav1")
+    wait_for(lambda: live_rows(path).get(p.drone, 0) >= 40, timeout_s=20, what="the decimated states in the .rrd")
+    viewer.send_signal(signal.SIGTERM)
+    assert viewer.wait(15) == 0, viewer.stderr.read()
+    pub.undeclare()
+    times = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for chunk in rr.chunk.RrdReader(str(path)).stream().to_chunks():
+            if chunk.entity_path.lstrip("/") == p.drone and chunk.timeline_names:
+                col = chunk.to_record_batch().column("sim_time").to_pylist()
+                times += [v.total_seconds() if hasattr(v, "total_seconds") else v / 1e9 for v in col]
+    times.sort()
+    # slots 20.0, 20.1, .. 23.9 s: 40 states, the first of each slot; then the last one, 23.96 s
+    assert len(times) == 41, times
+    assert times[:40] == pytest.approx([20.0 + 0.1 * k for k in range(40)], abs=1e-6)
+    assert times[-1] == pytest.approx(23.96, abs=1e-6)
+    assert read_rows(path)[0][p.height_actual] == 41  # the height plot, sent in columns, has every logged state
