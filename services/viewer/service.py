@@ -3,7 +3,8 @@
 Sinks (any combination, at least one): ``--serve-web PORT`` (a gRPC server on ``--grpc-port`` plus the web
 viewer on PORT, no browser is opened), ``--connect-viewer URL`` (a running viewer, e.g.
 ``rerun+http://127.0.0.1:9876/proxy``), ``--save FILE.rrd``, ``--spawn`` (the native viewer; needs a display).
-Zenoh callbacks only queue samples; one loop in this process logs them (logging never runs in a control loop).
+Zenoh callbacks only gate (``rates``), decimate to ``display_hz`` by the samples' stamps (``decimate``) and queue
+samples; one loop in this process logs them (logging never runs in a control loop).
 """
 
 from __future__ import annotations
