@@ -29,24 +29,20 @@ class VehiclePaths:
         self.uwb_ray = f"{w}/uwb_ray"
         self.velocity_cmd = f"{w}/velocity_cmd"
         self.plots = p
-        self.range_root = f"{p}/range"
-        self.range_measured = f"{p}/range/measured_slant_m"
-        self.range_planar = f"{p}/range/planar_m"
-        self.range_wanted = f"{p}/range/wanted_m"
-        self.aoa_root = f"{p}/aoa"
-        self.aoa_measured = f"{p}/aoa/measured_deg"
-        self.aoa_plus15 = f"{p}/aoa/plus_15_deg"
-        self.aoa_minus15 = f"{p}/aoa/minus_15_deg"
-        self.height_root = f"{p}/height"
-        self.height_actual = f"{p}/height/actual_m"
-        self.height_wanted = f"{p}/height/wanted_m"
-        self.error_root = f"{p}/error"
-        self.error_x = f"{p}/error/x_m"
-        self.error_y = f"{p}/error/y_m"
-        self.speed_root = f"{p}/speed"
-        self.speed_cmd = f"{p}/speed/cmd_m_s"
+        # one time-series view per root; its series below it
+        self.range_root, (self.range_measured, self.range_planar, self.range_wanted) = _plot(p, "range", "measured_slant_m", "planar_m", "wanted_m")
+        self.aoa_root, (self.aoa_measured, self.aoa_plus15, self.aoa_minus15) = _plot(p, "aoa", "measured_deg", "plus_15_deg", "minus_15_deg")
+        self.height_root, (self.height_actual, self.height_wanted) = _plot(p, "height", "actual_m", "wanted_m")
+        self.error_root, (self.error_x, self.error_y) = _plot(p, "error", "x_m", "y_m")
+        self.speed_root, (self.speed_cmd,) = _plot(p, "speed", "cmd_m_s")
         self.log = lg
         self.log_follower = f"{lg}/follower"
         self.log_commands = f"{lg}/commands"
         self.log_events = f"{lg}/events"
         self.log_vehicle = f"{lg}/vehicle"
+
+
+def _plot(plots: str, name: str, *series: str) -> tuple[str, tuple[str, ...]]:
+    """The root of one plot under ``plots`` and the paths of its series."""
+    root = f"{plots}/{name}"
+    return root, tuple(f"{root}/{s}" for s in series)
