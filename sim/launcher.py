@@ -371,7 +371,9 @@ def record(run: SimRun) -> None:
 def start_viewer(run: SimRun) -> None:
     """`uwbf viewer` (every vehicle), recording into the run folder; with --viewer web, serving it live."""
     args = run.args
-    v_args = ["viewer", *run.common] + ([] if run.wall else ["--clock", "sim", "--max-speed", str(max(run.speed * 2.0, 20.0))])
+    # no --clock sim: the viewer reads each sample's own stamp, never the clock (the sim clock would only add
+    # a 100 Hz subscription)
+    v_args = ["viewer", *run.common] + ([] if run.wall else ["--max-speed", str(max(run.speed * 2.0, 20.0))])
     v_args += ["--save", str(run.out / "recording.rrd")]
     if args.viewer == "web":
         v_args += ["--serve-web", str(args.web_port), "--grpc-port", str(args.grpc_port)]

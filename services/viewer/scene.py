@@ -268,8 +268,9 @@ class SceneLogger:
         p = v.paths
         if st.planar_range_m is not None:
             self._scalar(p.range_planar, st.planar_range_m)
-            if st.range_error_m is not None:
-                self._scalar(p.range_wanted, st.planar_range_m - st.range_error_m)
+        if st.control_range_m is not None and st.range_error_m is not None:
+            # range_error_m is taken against the range the law controlled on (the uwbf law's is the tracker's)
+            self._scalar(p.range_wanted, st.control_range_m - st.range_error_m)
         if st.z_cmd_m is not None:
             self._scalar(p.height_wanted, -st.z_cmd_m)
         if st.speed_cmd_m_s is not None:

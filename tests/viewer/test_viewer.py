@@ -69,8 +69,8 @@ def scripted_stream(vehicle: str = "uav1", n: int = 40):
                                                                   yaw_rad=0.0, armed=True, flight_mode="OFFBOARD" if i >= 5 else "POSCTL")))
         out.append((f"uwbf/{vehicle}/truth/target", TruthPose(stamp=t, x_m=0.1 * i + 1.5, y_m=0.2, z_m=-0.45)))
         out.append((f"uwbf/{vehicle}/uwb/measurement", UwbMeasurement(stamp=t, block=i, range_m=2.0, aoa_rad=math.radians(5.0))))
-        out.append((f"uwbf/{vehicle}/follower/status", FollowerStatus(stamp=t, mode="follow" if i >= 10 else "takeoff", planar_range_m=1.6,
-                                                                      range_error_m=0.1, target_x_m=0.1 * i + 1.4, target_y_m=0.25, z_cmd_m=-2.0)))
+        out.append((f"uwbf/{vehicle}/follower/status", FollowerStatus(stamp=t, mode="follow" if i >= 10 else "takeoff", planar_range_m=1.6, control_range_m=1.7,
+                                                                      range_error_m=0.2, target_x_m=0.1 * i + 1.4, target_y_m=0.25, z_cmd_m=-2.0)))
     out.append((f"uwbf/{vehicle}/vehicle/command", VehicleCommand(stamp=10.0, id=1, action="arm")))
     out.append((f"uwbf/{vehicle}/vehicle/event", VehicleEvent(stamp=10.05, kind="command_result", command_id=1, action="arm", result="accepted")))
     out.append((f"uwbf/{vehicle}/vehicle/event", VehicleEvent(stamp=10.2, kind="status_text", severity=4, text="Preflight Fail: baro")))
