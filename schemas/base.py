@@ -32,6 +32,18 @@ class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=F
 
     def validate(self) -> None:
         """Checks that msgspec's type constraints cannot express; raises ValueError. Default: no NaN/inf anywhere."""
+        # fast path (every sample on the bus passes here): plain floats and flat float tuples checked in one pass;
+        # anything else, or a non-finite value, goes to the per-field check, which names the field
+        for value in msgspec.structs.astuple(self):
+            cls = value.__class__
+            if cls is float:
+                if not math.isfinite(value):
+                    break
+            elif cls is tuple:
+                if not all(v.__class__ is float and math.isfinite(v) for v in value):
+                    break
+        else:
+            return
         for name in self.__struct_fields__:
             _check_finite(name, getattr(self, name))
 

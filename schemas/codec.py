@@ -7,6 +7,7 @@ the type is taken from the key. Every decode validates: a malformed or invalid s
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import msgspec
@@ -47,6 +48,7 @@ def encode(msg: Message, fmt: Format = "json") -> bytes:
     raise ValueError(f"unknown format {fmt!r}: use json or msgpack")
 
 
+@functools.lru_cache(maxsize=256)  # a bus sees a handful of encodings; bounded against made-up ones
 def parse_encoding(encoding: str | None) -> tuple[Format | None, type[Message] | None, int | None]:
     """(format, message type, version) named by an encoding string; unknown parts are None."""
     if not encoding:
