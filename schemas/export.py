@@ -30,7 +30,7 @@ def _field_rows(schema: dict, name: str) -> list[str]:
         notes = []
         for k in kinds:
             if "enum" in k:
-                types.append(" | ".join(json.dumps(e) for e in k["enum"]))
+                types.append(" or ".join(json.dumps(e) for e in k["enum"]))
             elif "type" in k:
                 types.append(k["type"] if isinstance(k["type"], str) else "/".join(k["type"]))
             elif "$ref" in k:

@@ -39,7 +39,6 @@ class FollowerStatus(Message, frozen=True, kw_only=True):
     z_cmd_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="commanded z (down), m, NED")] | None = None
     integral_speed_m_s: Annotated[float, msgspec.Meta(ge=0.0, le=1e9, description="magnitude of the law's integral terms' contribution to the commanded velocity, m/s")] | None = None
     integral_sum_m: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="the paper law's integral state I_k (sum of the range errors), m; null: a law without one")] | None = None
-    integral_m_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="deprecated, never filled (removed in version 3): read integral_speed_m_s or integral_sum_m")] | None = None
     measurement_age_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="now - stamp of the latest valid UWB sample, s")] | None = None
     vehicle_age_s: Annotated[float, msgspec.Meta(ge=-1e9, le=1e9, description="now - stamp of the latest vehicle state, s")] | None = None
     reason: Annotated[str, msgspec.Meta(max_length=256, description="why the last transition happened")] = ""

@@ -67,7 +67,7 @@ def _synthetic(i: int, t: float, block: int):
     status = FollowerStatus(stamp=t, mode="follow", controller="paper", config="paper-sim", planar_range_m=1.6, range_error_m=0.1,
                             aoa_rad=0.05, theta_rad=yaw, target_x_m=10.0 * i, target_y_m=0.0, target_cov_m2=(0.01, 0.0, 0.01),
                             target_vx_m_s=0.0, target_vy_m_s=0.0, speed_cmd_m_s=0.4, vx_cmd_m_s=sp.vx_m_s, vy_cmd_m_s=sp.vy_m_s,
-                            yaw_cmd_rad=yaw, z_cmd_m=-2.0, integral_m_s=0.3, measurement_age_s=0.02, vehicle_age_s=0.01)
+                            yaw_cmd_rad=yaw, z_cmd_m=-2.0, integral_speed_m_s=0.3, measurement_age_s=0.02, vehicle_age_s=0.01)
     return uwb, state, sp, status
 
 
