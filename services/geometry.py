@@ -24,6 +24,12 @@ def wrap_pi(angle_rad: float) -> float:
     return w - math.pi
 
 
+def angle_difference_rad(difference_rad: float) -> float:
+    """An angle difference reduced to [-pi, pi], rad (IEEE remainder: exact, symmetric; for innovations, where the
+    sign at exactly +-pi does not matter and the rounding of ``wrap_pi``'s shift would)."""
+    return math.remainder(difference_rad, TWO_PI)
+
+
 def wrap_pi_array(angle_rad) -> np.ndarray:
     """Element-wise ``wrap_pi`` of an array of angles, rad, into (-pi, pi]."""
     return -((-np.asarray(angle_rad, float) + math.pi) % TWO_PI - math.pi)

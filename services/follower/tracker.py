@@ -37,6 +37,8 @@ from typing import Any, Protocol, Sequence
 
 import numpy as np
 
+from services.geometry import angle_difference_rad
+
 CHI2_1DOF_999 = 10.83
 CHI2_2DOF_999 = 13.82
 
@@ -550,7 +552,7 @@ class TargetTracker:
         The measurement has one or two components: S, its inverse and determinant are closed-form floats."""
         y = z - hx
         if len(y) == 2:
-            y[1] = math.remainder(float(y[1]), 2.0 * math.pi)
+            y[1] = angle_difference_rad(float(y[1]))
         yl = y.tolist()
         m = len(yl)
         Rl = R.tolist()

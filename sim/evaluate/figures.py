@@ -16,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from services.geometry import wrap_pi_array  # noqa: E402
 from sim.evaluate.metrics import MetricSpec, _interp, follow_start  # noqa: E402
 from sim.evaluate.traces import Traces  # noqa: E402
 
@@ -85,7 +86,7 @@ def draw_all(tr: Traces, spec: MetricSpec, out_dir: str | Path, title: str = "")
     if len(tr.tv_t) and len(tr.tt_t):
         tgt = _interp(tr.tv_t, tr.tt_t, tr.tt_pos)
         d = tgt - tr.tv_pos
-        aoa = np.degrees(np.angle(np.exp(1j * (np.arctan2(d[:, 1], d[:, 0]) - tr.tv_yaw))))
+        aoa = np.degrees(wrap_pi_array(np.arctan2(d[:, 1], d[:, 0]) - tr.tv_yaw))
         ax.plot(tr.tv_t, aoa, color="k", lw=0.7, alpha=0.7, label="true AoA")
     for s in (-15, 15):
         ax.axhline(s, color="r", ls=":", lw=1)

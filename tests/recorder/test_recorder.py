@@ -200,7 +200,9 @@ def test_the_viewer_shows_a_replayed_recording(procs, router, zsession, tmp_path
     recorder.send_signal(signal.SIGTERM)
     assert recorder.wait(15) == 0
     rrd = tmp_path / "replayed.rrd"
-    viewer = procs.start(uwbf_cmd("viewer", "--connect", router, "--save", str(rrd), "--flush-period-s", "0.2"))
+    # --display-hz all: every replayed sample is logged (the script's 20 states share one stamp, which the default
+    # 10 Hz display rate would log once)
+    viewer = procs.start(uwbf_cmd("viewer", "--connect", router, "--save", str(rrd), "--flush-period-s", "0.2", "--display-hz", "all"))
     wait_for(lambda: _alive(zsession, "uwbf/*/alive/viewer"), timeout_s=20, what="the viewer")
     replayer = procs.start(uwbf_cmd("replay", str(path), "--connect", router, "--as-fast"))
     assert replayer.wait(30) == 0

@@ -46,3 +46,12 @@ def test_eq3_planar_range():
     assert planar_range_m(2.0, dh) == pytest.approx(math.sqrt(4.0 - 2.56))
     assert planar_range_m(1.6, dh) is None  # rho == |dh|: the tag straight below
     assert planar_range_m(1.0, -dh) is None  # shorter than the height difference: no planar solution
+
+
+def test_angle_difference_is_the_ieee_remainder():
+    from services.geometry import angle_difference_rad
+
+    assert angle_difference_rad(0.1) == 0.1  # small differences pass through bit for bit
+    assert angle_difference_rad(2 * math.pi + 0.25) == pytest.approx(0.25)
+    assert angle_difference_rad(-2 * math.pi - 0.25) == pytest.approx(-0.25)
+    assert abs(angle_difference_rad(3.0 * math.pi)) == pytest.approx(math.pi)
