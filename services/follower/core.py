@@ -50,7 +50,7 @@ from services.follower.config import FollowerConfig
 from services.follower.controllers import ControlCommand, make_controller
 from services.follower.controllers.base import NO_DIAGNOSTICS, ControllerDiagnostics
 from services.follower.inputs import StampSync, mounted, uwb_problem, vehicle_problem
-from services.follower.mission import COMMANDING, FLYING, HOLDING, STARTED, STARTING_UP, MissionEvent, next_mode
+from services.follower.mission import COMMANDING, FLYING, HOLDING, STARTED, STARTING_UP, InvalidTransition, MissionEvent, next_mode
 from services.follower.peers import PeerParams, guard_peers, nearest_peer
 from services.follower.separation import RESTART_S as GUARD_RESTART_S
 from services.follower.separation import TargetSeparation
@@ -199,6 +199,7 @@ class FollowerCore:
         self.mode: FollowerMode = "idle"
         self.reason = "waiting for vehicle state and UWB"
         self.rejected_inputs = 0
+        self.invalid_transitions = 0  # events the mission table has no row for (a bug of the core; the mode kept)
         self.repeated_uwb = 0
         self.error_blocks = 0
         self.vehicle: VehicleState | None = None
@@ -496,6 +497,7 @@ class FollowerCore:
             "mode": self.mode,
             "reason": self.reason,
             "rejected_inputs": self.rejected_inputs,
+            "invalid_transitions": self.invalid_transitions,
             "rejected_peer_states": self.rejected_peer_states,
             "repeated_uwb": self.repeated_uwb,
             "error_blocks": self.error_blocks,
@@ -533,8 +535,18 @@ class FollowerCore:
 
     # --- transitions ----------------------------------------------------------------------------------------
     def _transition(self, event: MissionEvent, reason: str) -> None:
-        """The mission event ``event`` happened: the mode it leads to (services/follower/mission.py), and why."""
-        self._goto(next_mode(self.mode, event), reason)
+        """The mission event ``event`` happened: the mode it leads to (services/follower/mission.py), and why.
+
+        An event the table has no row for is a bug of the core; in flight it must not kill the follower (the
+        vehicle would lose its setpoint stream): the mode is kept, counted (health ``invalid_transitions``) and
+        said. The tests assert the count stays 0."""
+        try:
+            mode = next_mode(self.mode, event)
+        except InvalidTransition as exc:
+            self.invalid_transitions += 1
+            self._out.notes.append(("transition", f"{exc}: mode {self.mode} kept ({reason})"))
+            return
+        self._goto(mode, reason)
 
     def _say(self, reason: str) -> None:
         """A new reason in the same mode (no transition)."""

@@ -116,7 +116,7 @@ def test_a_start_up_whose_data_goes_stale_falls_back_to_idle(walked):
 
 def _random_mission(seed: int, steps: int = 160) -> None:
     """A coherent scripted vehicle with random disturbances: the core must stay inside the table (a transition
-    the table does not list raises InvalidTransition)."""
+    the table does not list is counted in invalid_transitions, the mode kept)."""
     import random
 
     rnd = random.Random(seed)
@@ -157,8 +157,19 @@ def _random_mission(seed: int, steps: int = 160) -> None:
                 rig.t = round(rig.t + 0.1, 9)
                 rig.tick()
         assert rig.core.mode in MODES
+    assert rig.core.invalid_transitions == 0  # every event the core raised has a row in the table
 
 
 @pytest.mark.parametrize("seed", range(30))
 def test_random_missions_stay_inside_the_table(seed):
     _random_mission(seed)
+
+
+def test_an_event_without_a_row_keeps_the_mode_and_is_counted_not_raised():
+    """A bug of the core must not kill the follower in flight: the mode is kept, counted and said."""
+    rig = follow_rig()
+    assert rig.core.mode == "follow"
+    rig.core._transition("armed", "a bug")  # no row (follow, armed)
+    assert rig.core.mode == "follow" and rig.core.invalid_transitions == 1
+    assert rig.core.health()["invalid_transitions"] == 1
+    assert any("no transition from mode 'follow' on event 'armed'" in text for _, text in rig.core._out.notes)
