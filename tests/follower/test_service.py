@@ -98,7 +98,6 @@ def test_service_publishes_what_the_core_computes(procs, router, bus, zsession):
         pending = [r.msg for r in commands.drain()]
     assert {"arming", "takeoff", "follow", "hover"} <= seen_modes
 
-    got_sp = [r.msg for r in setpoints.drain()]
     health = _health(zsession)
     assert health["mode"] == "follow" and health["rejected_inputs"] == 1
 
@@ -111,6 +110,14 @@ def test_service_publishes_what_the_core_computes(procs, router, bus, zsession):
         out = core.tick(now) if kind == "tick" else handlers[kind](msg, now)
         if out.setpoint is not None:
             want_sp.append(out.setpoint)
+    # the last tick's setpoint may reach us after its status (two keys): gather until as many as the core made
+    got_sp: list[VehicleSetpoint] = []
+
+    def gathered() -> bool:
+        got_sp.extend(r.msg for r in setpoints.drain())
+        return len(got_sp) >= len(want_sp)
+
+    wait_for(gathered, timeout_s=10, what=f"the {len(want_sp)} setpoints the core made")
     assert len(got_sp) > 60
     assert got_sp == want_sp
     assert [c.command_id for c in sent_cmds] == [sent_cmds[0].command_id, sent_cmds[0].command_id + 1]
