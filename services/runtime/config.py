@@ -151,15 +151,22 @@ def add_settings_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
             group.add_argument(_flag(f.name), dest=dest, default=None, metavar=f.name.upper(), help=helptext)
 
 
+_KIND_WORDS = {msgspec.inspect.FloatType: "a number", msgspec.inspect.IntType: "a whole number", msgspec.inspect.StrType: "a text"}
+
+
 def _choices(cls: type | None, name: str) -> list[str] | None:
-    """The values a Literal setting takes (None if ``name`` is not one)."""
+    """What a setting with Literal values takes: its values, and the other kinds a union admits ("a number" for
+    ``float | Literal["all"]``); None if ``name`` has no Literal values."""
     if cls is None:
         return None
     t = _field_types(cls).get(name)
-    if isinstance(t, msgspec.inspect.UnionType):  # Literal[...] | None
-        t = next((u for u in t.types if isinstance(u, msgspec.inspect.LiteralType)), t)
+    others: list[str] = []
+    if isinstance(t, msgspec.inspect.UnionType):  # Literal[...] | None, or float | Literal["all"]
+        lit = next((u for u in t.types if isinstance(u, msgspec.inspect.LiteralType)), None)
+        others = [_KIND_WORDS[type(u)] for u in t.types if type(u) in _KIND_WORDS]
+        t = lit if lit is not None else t
     if isinstance(t, msgspec.inspect.LiteralType):
-        return [str(v) for v in t.values]
+        return others + [str(v) for v in t.values]
     return None
 
 

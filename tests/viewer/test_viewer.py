@@ -187,6 +187,13 @@ def test_viewer_bad_setting_exits_2_naming_it(procs):
     assert "aoa_sign" in p.stderr.read()
 
 
+def test_viewer_bad_display_rate_says_a_number_or_all(procs):
+    p = procs.start(uwbf_cmd("viewer", "--save", "/tmp/x.rrd", "--display-hz", "abc"))
+    assert p.wait(30) == 2
+    err = p.stderr.read()
+    assert "display_hz" in err and "choose one of a number, all" in err and "Traceback" not in err
+
+
 def test_viewer_serves_the_web_viewer_and_stops_on_sigterm(procs, router, tmp_path):
     import urllib.request
 
