@@ -98,6 +98,12 @@ class TrackerParams:
     # estimate walks by decimetres): the expected slant range is then sqrt(planar^2 + dz^2 + sigma^2), which
     # removes the mean of the planar range's bias (the walk always lengthens the slant range). 0: a known height
     height_sigma_m: float = 0.0
+    # opt-in (0: off, the follower's set): the device's slow AoA error as a first-order Gauss-Markov state b added
+    # to the averaged angle, db = -b/tau dt + driving noise, stationary std ``aoa_bias_sigma_rad`` (bounded, unlike
+    # a random walk); the filter then leans on the range changes and the motion model for what the angle's slow
+    # part cannot tell. aoa_sigma_rad stays the fast part's std.
+    aoa_bias_sigma_rad: float = 0.0
+    aoa_bias_tau_s: float = 2.0
 
     def validate(self) -> None:
         checks = {
@@ -113,6 +119,8 @@ class TrackerParams:
             "imm_p_enter": 0.0 < self.imm_p_enter < 1.0,
             "imm_p_leave": 0.0 < self.imm_p_leave < 1.0,
             "height_sigma_m": self.height_sigma_m >= 0,
+            "aoa_bias_sigma_rad": self.aoa_bias_sigma_rad >= 0,
+            "aoa_bias_tau_s": self.aoa_bias_tau_s > 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -334,6 +342,10 @@ class TargetTracker:
         self._ip = 4  # first past-position index
         self._iw = 4 + 2 * (n - 1)  # first noise index
         self._dim = self._iw + n
+        self._ib: int | None = None  # the Gauss-Markov AoA bias state's index (last), None when off
+        if self.params.aoa_bias_sigma_rad > 0:
+            self._ib = self._dim
+            self._dim += 1
         self.x: np.ndarray | None = None
         self.P: np.ndarray | None = None
         self.t: float | None = None
@@ -422,6 +434,8 @@ class TargetTracker:
             return
         a, b, q11, q12, q22 = self._coeffs(dt)
         _propagate_kinematics(self.x, self.P, a, b, q11, q12, q22)
+        if self._ib is not None:
+            self._propagate_bias(dt)
         if self.params.imm_high_factor is not None:
             g = self.params.imm_high_factor - 1.0
             e11, e12, e22 = g * q11, g * q12, g * q22
@@ -432,6 +446,15 @@ class TargetTracker:
                 self._dq = (p + 2.0 * b * c + b * b * v + e11, a * (c + b * v) + e12, a * a * v + e22)
         self.t = t
         self._clamp_speed()
+
+    def _propagate_bias(self, dt: float) -> None:
+        """The Gauss-Markov AoA bias over dt: b <- exp(-dt/tau) b, its variance pulled back to sigma^2."""
+        ib, pr = self._ib, self.params
+        k = math.exp(-dt / pr.aoa_bias_tau_s)
+        self.x[ib] *= k
+        self.P[ib, :] *= k
+        self.P[:, ib] *= k
+        self.P[ib, ib] += pr.aoa_bias_sigma_rad**2 * (1.0 - k * k)
 
     def _clamp_speed(self) -> None:
         x = self.x
@@ -480,6 +503,8 @@ class TargetTracker:
         P[2, 2] = P[3, 3] = pr.init_vel_sigma_m_s**2
         for j in range(n):
             P[self._iw + j, self._iw + j] = self._sigma_w**2
+        if self._ib is not None:
+            P[self._ib, self._ib] = pr.aoa_bias_sigma_rad**2
         self.x, self.P, self.t = x, P, t
         self._frames.clear()
         for _ in range(n):
@@ -537,6 +562,9 @@ class TargetTracker:
         total += math.fsum(x[iw : iw + n]) if n > 1 else x[iw]
         for j in range(iw, iw + n):
             h[j] = 1.0 / n
+        if self._ib is not None:
+            h[self._ib] = 1.0
+            return total / n + x[self._ib], np.array(h)
         return total / n, np.array(h)
 
     def _apply(self, z: np.ndarray, hx: np.ndarray, H: np.ndarray, R: np.ndarray, gate: float) -> float | None:
