@@ -31,6 +31,7 @@ TOPIC_TYPES: dict[str, type[Message]] = {
     "vehicle/command": VehicleCommand,
     "vehicle/event": VehicleEvent,
     "vehicle/vision": VehicleVision,
+    "vehicle/sim_truth": TruthPose,  # simulation only: px4-gateway --sim-truth (PX4 SITL's ground truth)
     "truth/vehicle": TruthPose,
     "truth/target": TruthPose,
     "follower/status": FollowerStatus,

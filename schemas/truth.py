@@ -10,7 +10,9 @@ from schemas.base import Message, Quaternion
 
 
 class TruthPose(Message, frozen=True, kw_only=True):
-    """Ground-truth pose of a body in world NED (origin: the drone's take-off point)."""
+    """Ground-truth pose of a body in world NED (origin: the drone's take-off point). On vehicle/sim_truth
+    (simulation only: `px4-gateway --sim-truth`) it is a simulator's ground truth (PX4 SITL's SIH) in the frame
+    of the vehicle's own estimate (vehicle/state): PX4's local NED about its estimator's origin, body "px4-groundtruth"."""
 
     TYPE_NAME = "TruthPose"
     VERSION = 1

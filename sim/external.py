@@ -8,15 +8,20 @@ overrides, on the wall clock (1x: PX4 runs in real time). What the world does:
 - it starts the scenario's target on the simulation's own start rule (t = 0 once the follower is alive, here
   also once the gateway has published a first vehicle/state) and moves it on the scenario's time;
 - it synthesises the UWB measurements (uwb/measurement, 10 Hz) with the scenario's sensor model from the
-  vehicle state the gateway publishes (PX4's estimate: position NED, attitude quaternion; the antenna sits
-  ``antenna_height_m`` above it along body -z), and publishes that state as the mocap truth (truth/vehicle)
-  and the target's truth (truth/target), 50 Hz;
+  vehicle's TRUE pose when the gateway publishes one (vehicle/sim_truth: PX4 SITL's SIH ground truth in the
+  estimate's local NED frame, `px4-gateway --sim-truth`, which `uwbf sim --px4` turns on unless
+  ``--px4-no-sim-truth``), else from the vehicle state the gateway publishes (PX4's estimate); position NED,
+  attitude quaternion, the antenna ``antenna_height_m`` above it along body -z. It publishes that same pose as
+  the mocap truth (truth/vehicle), so the metrics are against the truth in real time as the model's are, and
+  the target's truth (truth/target), 50 Hz. A truth older than ``stale_after_s`` falls back to the estimate
+  for that step (counted);
 - it publishes no vehicle/state, vehicle/event or command results of its own (PX4 and the gateway do), and
   the clock (uwbf/@sim/clock) only for progress and the end: every service runs on the wall clock, and every
   sample it publishes carries a wall-clock stamp, as the real drivers' do.
 
-Without PX4's ground truth the "truth" is PX4's estimate, so the UWB geometry is the one the follower believes;
-with the PX4 flight log (``--px4-ulog``, read with pyulog) the launcher also computes every metric against
+Without PX4's ground truth on the link (a bench vehicle, ``--px4-no-sim-truth``) the "truth" is PX4's estimate,
+so the UWB geometry is the one the follower believes; metrics.json's ``px4.truth_frame`` says which was used. With
+the PX4 flight log (``--px4-ulog``, read with pyulog) the launcher also computes every metric against
 PX4's own ground truth (``vehicle_local_position_groundtruth``), the log's time mapped onto the run's by
 matching the log's estimate (``vehicle_local_position``) with the vehicle/state the gateway published.
 
@@ -26,6 +31,7 @@ matching the log's estimate (``vehicle_local_position``) with the vehicle/state 
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 from pathlib import Path
@@ -63,6 +69,11 @@ class ExternalWorld:
         self.block = 0
         self.stale_blocks = 0  # UWB blocks made from a state older than ``stale_after_s``
         self.stale_after_s = 0.5
+        self.truth: TruthPose | None = None  # the newest vehicle/sim_truth (the true pose, the estimate's frame)
+        self.truth_t: float | None = None
+        self.truths = 0
+        self.blocks_from_truth = 0  # UWB blocks measured from the true pose
+        self.blocks_from_estimate = 0  # ... from the estimate (no truth, or a stale one)
 
     @property
     def done(self) -> bool:
@@ -78,11 +89,34 @@ class ExternalWorld:
         self.state_t = self.t if t is None else t
         self.states += 1
 
-    def antenna_xyz(self) -> tuple[float, float, float]:
-        """The antenna's position, NED (m): the vehicle's position raised by the antenna height along body -z."""
+    def on_truth(self, truth: TruthPose, t: float | None = None) -> None:
+        """The newest vehicle/sim_truth (the simulator's true pose in the estimate's NED frame), arrived at ``t``."""
+        self.truth = truth
+        self.truth_t = self.t if t is None else t
+        self.truths += 1
+
+    def pose(self):
+        """The pose the sensors see: the true one when a fresh truth is in, else the estimate (None before
+        either). Returns (pose, "sim_truth" | "estimate") or (None, None)."""
+        if self.truth is not None and self.truth_t is not None and self.t - self.truth_t <= self.stale_after_s:
+            return self.truth, "sim_truth"
+        if self.state is not None:
+            return self.state, "estimate"
+        return None, None
+
+    @property
+    def frame(self) -> str:
+        """Which pose the UWB was measured from over the run: "sim_truth", "estimate" or "mixed"."""
+        if self.blocks_from_truth and not self.blocks_from_estimate:
+            return "sim_truth"
+        return "mixed" if self.blocks_from_truth else "estimate"
+
+    def antenna_xyz(self, s=None) -> tuple[float, float, float]:
+        """The antenna's position, NED (m): the pose's position (default: the vehicle state) raised by the
+        antenna height along body -z."""
         from sim.world import quat_rotate_xyz
 
-        s = self.state
+        s = self.state if s is None else s
         if self.antenna_height_m == 0.0:
             return s.x_m, s.y_m, s.z_m
         dx, dy, dz = quat_rotate_xyz(s.q, 0.0, 0.0, -self.antenna_height_m)
@@ -98,28 +132,34 @@ class ExternalWorld:
         t = self.t = n * self.dt_s
         tv = tt = uwb = None
         due = False
+        s, frame = self.pose()
         if n % self._state_every == 0:
             tt = self._w.target_truth(t)
-            s = self.state
             if s is not None:
                 tv = TruthPose(stamp=t, x_m=s.x_m, y_m=s.y_m, z_m=s.z_m, q=s.q, yaw_rad=s.yaw_rad, vx_m_s=s.vx_m_s,
-                               vy_m_s=s.vy_m_s, vz_m_s=s.vz_m_s, body="vehicle")
+                               vy_m_s=s.vy_m_s, vz_m_s=s.vz_m_s, body="vehicle" if frame == "estimate" else s.body or "vehicle")
         if n % self.uwb_every_steps == 0:
             self.block += 1
             due = True
-            s = self.state
             if s is not None:
-                if self.state_t is not None and t - self.state_t > self.stale_after_s:
+                if frame == "estimate" and self.state_t is not None and t - self.state_t > self.stale_after_s:
                     self.stale_blocks += 1
+                if frame == "sim_truth":
+                    self.blocks_from_truth += 1
+                else:
+                    self.blocks_from_estimate += 1
                 pos, _vel, yaw = self._w._target_pose(t)
                 q = quat_from_euler(0.0, 0.0, float(s.yaw_rad)) if self._yaw_only else s.q
-                uwb = self._w.sensor.measure(t, self.block, self.antenna_xyz(), q, pos, yaw)
+                uwb = self._w.sensor.measure(t, self.block, self.antenna_xyz(s), q, pos, yaw)
         return t, tv, tt, due, uwb
 
 
 def restamp(msg, stamp: float):
     """The sample with another stamp (scenario time -> wall clock)."""
     return msgspec.structs.replace(msg, stamp=stamp)
+
+
+TRUTH_WAIT_S = 3.0
 
 
 def body_external(ctx, sc) -> None:
@@ -140,26 +180,42 @@ def body_external(ctx, sc) -> None:
     p_tv = bus.publisher("truth/vehicle", block=True)
     p_tt = bus.publisher("truth/target", block=True)
     lock = threading.Lock()
-    latest: dict = {"state": None, "n": 0}
+    latest: dict = {"state": None, "n": 0, "truth": None, "nt": 0}
 
     def on_state(rec) -> None:
         with lock:
             latest["state"] = rec.msg
             latest["n"] += 1
 
+    def on_truth(rec) -> None:
+        with lock:
+            latest["truth"] = rec.msg
+            latest["nt"] += 1
+
     bus.subscribe("vehicle/state", on_state, VehicleState)
+    bus.subscribe("vehicle/sim_truth", on_truth, TruthPose)
     watch = FollowerWatch()
     live_sub = ctx.session.liveliness().declare_subscriber(alive_key(s.vehicle, "follower"), watch.on_token, history=True)
     ctx.health.update({"scenario": sc.name, "seed": world.seed, "external_vehicle": True})
-    seen = 0
+    seen = seen_t = 0
     try:
         # the start rule: t = 0 once the follower is alive and the vehicle's first state is in (bounded wait)
+        # (and its ground truth, if the gateway gives one: up to TRUTH_WAIT_S after the first state, so the first
+        # UWB block is measured from the true pose; a vehicle without one starts that much later)
         deadline = time.monotonic() + max(s.wait_follower_s, 0.0)
-        while not ctx.stop.is_set() and time.monotonic() < deadline and not (watch.alive and latest["state"] is not None):
+        first_state = None
+        while not ctx.stop.is_set() and time.monotonic() < deadline:
+            if latest["state"] is not None and first_state is None:
+                first_state = time.monotonic()
+            truth_in = latest["truth"] is not None or (first_state is not None and time.monotonic() - first_state > TRUTH_WAIT_S)
+            if watch.alive and latest["state"] is not None and truth_in:
+                break
             p_clock.put(SimClock(stamp=0.0, speed=1.0, running=True))
             ctx.stop.wait(0.05)
         if latest["state"] is None:
             ctx.log.warning("no vehicle/state from the gateway yet; starting anyway (no UWB until it comes)")
+        elif latest["truth"] is None:
+            ctx.log.info("no vehicle/sim_truth (the vehicle's ground truth) from the gateway: UWB and truth/vehicle from its estimate")
         if not watch.alive:
             ctx.log.warning("no follower alive; starting anyway")
         wall0 = time.time()
@@ -169,10 +225,13 @@ def body_external(ctx, sc) -> None:
             if ahead > 0.0005:
                 ctx.stop.wait(ahead)
             with lock:
-                st, n = latest["state"], latest["n"]
+                st, n, tr, nt = latest["state"], latest["n"], latest["truth"], latest["nt"]
             if n != seen and st is not None:
                 seen = n
                 world.on_state(st)
+            if nt != seen_t and tr is not None:
+                seen_t = nt
+                world.on_truth(tr)
             t, tv, tt, _due, uwb = world.step()
             stamp = wall0 + t
             if tt is not None:
@@ -183,13 +242,16 @@ def body_external(ctx, sc) -> None:
                 p_uwb.put(restamp(uwb, stamp))
             if world.n % 10 == 0:
                 p_clock.put(SimClock(stamp=t, speed=1.0, running=True))
-                ctx.health.update({"t_s": round(t, 3), "states": world.states, "uwb_blocks": world.block, "stale_blocks": world.stale_blocks})
+                ctx.health.update({"t_s": round(t, 3), "states": world.states, "uwb_blocks": world.block, "stale_blocks": world.stale_blocks,
+                                   "sim_truths": world.truths, "blocks_from_truth": world.blocks_from_truth,
+                                   "blocks_from_estimate": world.blocks_from_estimate})
         if world.done:
             for _ in range(5):
                 p_clock.put(SimClock(stamp=world.t, speed=1.0, running=False))
                 time.sleep(0.02)
-            ctx.log.info("scenario %s ended at t = %.2f s (external vehicle: %d states, %d UWB blocks, %d from a stale state)",
-                         sc.name, world.t, world.states, world.block, world.stale_blocks)
+            ctx.log.info("scenario %s ended at t = %.2f s (external vehicle: %d states, %d sim truths, %d UWB blocks: %d from the "
+                         "true pose, %d from the estimate, %d from a stale state; frame %s)", sc.name, world.t, world.states,
+                         world.truths, world.block, world.blocks_from_truth, world.blocks_from_estimate, world.stale_blocks, world.frame)
     finally:
         try:
             live_sub.undeclare()
@@ -277,9 +339,21 @@ def truth_traces_from_ulog(traces, path: str | Path):
     rate, off, resid = ulog_time_map(d["estimate"]["t"], d["estimate"]["pos"], traces.vs_t, traces.vs_pos)
     if resid > 0.5:
         raise UlogError(f"{path}: its estimate does not match the run's vehicle/state (best {resid:.2f} m RMS): another flight's log?")
-    tr = d["truth"]
+    # the truth in the estimate's frame (the one the follower flies in, as --sim-truth gives it live) when the log
+    # has the global ground truth and the estimator's origin; else SIH's own local frame (its origin, not the estimate's)
+    frame = "estimate" if "truth_estimate_frame" in d else "sih_local"
+    tr = d["truth_estimate_frame"] if frame == "estimate" else d["truth"]
     new = dataclasses.replace(traces, tv_t=rate * tr["t"] + off, tv_pos=tr["pos"], tv_yaw=tr["yaw"])
-    return new, {"ulog": str(path), "time_offset_s": round(off, 4), "clock_rate": round(rate, 5), "match_rms_m": round(resid, 4)}
+    info = {"ulog": str(path), "time_offset_s": round(off, 4), "clock_rate": round(rate, 5), "match_rms_m": round(resid, 4),
+            "truth_frame": frame}
+    if frame == "estimate":
+        # the two truths differ by the offset between SIH's origin and the estimator's (constant unless the origin resets)
+        lt = d["truth"]
+        p = np.column_stack([np.interp(tr["t"], lt["t"], lt["pos"][:, i]) for i in range(3)])
+        diff = tr["pos"] - p
+        info["origin_offset_m"] = [round(float(v), 3) for v in np.median(diff, axis=0)]
+        info["origin_offset_spread_m"] = round(float(np.sqrt(np.mean(np.sum((diff - np.median(diff, axis=0)) ** 2, axis=1)))), 4)
+    return new, info
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -293,6 +367,9 @@ def add_px4_arguments(p) -> None:
                         "px4-gateway on it, the world simulates only the target and the UWB (1x wall clock; docs/px4-sitl.md)")
     p.add_argument("--px4-ulog", metavar="PATH", default=None,
                    help="with --px4: PX4's flight log (a .ulg, or the log folder: its newest log of this run) for metrics against PX4's ground truth")
+    p.add_argument("--px4-no-sim-truth", action="store_true",
+                   help="with --px4: do not ask PX4 for its simulator's ground truth (default: ask, px4-gateway --sim-truth: a SITL "
+                        "sends it and the UWB is measured from the true pose; a real vehicle on the bench has none: the estimate is used)")
     p.add_argument("--px4-no-land", action="store_true",
                    help="with --px4: leave the vehicle as it is at the end (default: land it and wait for the disarm before stopping)")
 
@@ -302,8 +379,8 @@ def check_px4_args(args) -> str | None:
     from services.px4_gateway.link import parse_link_url
 
     if args.px4 is None:
-        if args.px4_ulog is not None or args.px4_no_land:
-            return "--px4-ulog and --px4-no-land need --px4 URL"
+        if args.px4_ulog is not None or args.px4_no_land or args.px4_no_sim_truth:
+            return "--px4-ulog, --px4-no-sim-truth and --px4-no-land need --px4 URL"
         return None
     try:
         parse_link_url(args.px4)
@@ -329,7 +406,8 @@ def px4_children_args(args, common: list[str], fol_args: list[str], world_args: 
     # the world gives no vehicle/vision: the gateway is not to expect it (PX4 SITL flies on its simulated GPS)
     return {
         "sim-world": [*world_args, "--external-vehicle"],
-        "px4-gateway": ["px4-gateway", *common, "--mavlink", args.px4, "--expect-vision", "false"],
+        "px4-gateway": ["px4-gateway", *common, "--mavlink", args.px4, "--expect-vision", "false",
+                        "--no-sim-truth" if args.px4_no_sim_truth else "--sim-truth"],
         "follower": fol,
     }
 
@@ -366,14 +444,68 @@ TRUTH_KEYS = ("range_err_rms_m", "range_err_max_m", "height_err_rms_m", "min_sep
               "loc_err_rms_m", "rel_err_rms_m", "follow_start_s")
 
 
-def px4_truth_metrics(args, traces, spec, run_start_wall: float, end: str | None) -> dict:
-    """metrics.json's "px4" entry of a --px4 run: the link, how the vehicle ended and, with --px4-ulog, the
-    metrics against PX4's own ground truth (or why they could not be computed). Prints a short line."""
+_FRAME_LINE = re.compile(r"(\d+) sim truths, (\d+) UWB blocks: (\d+) from the true pose, (\d+) from the estimate, .*frame (\w+)\)")
+
+
+def world_frame(world_log: Path, asked: bool) -> dict:
+    """Which pose the world measured the UWB from and published as truth/vehicle (its end-of-run log line):
+    ``truth_frame`` "sim_truth" (PX4's ground truth), "estimate" or "mixed", and the block counts."""
+    try:
+        m = _FRAME_LINE.search(Path(world_log).read_text(errors="replace"))
+    except OSError:
+        m = None
+    if m is None:
+        return {"truth_frame": "unknown", "sim_truth_asked": asked}
+    return {"truth_frame": m.group(5), "sim_truth_asked": asked, "sim_truth_samples": int(m.group(1)),
+            "uwb_blocks": int(m.group(2)), "uwb_blocks_from_truth": int(m.group(3)), "uwb_blocks_from_estimate": int(m.group(4))}
+
+
+def truth_agreement(live, log) -> dict | None:
+    """The live truth/vehicle (vehicle/sim_truth) against the flight log's ground truth on the run's timeline:
+    RMS and max of the 3-D position difference (m) where both exist; the log's truth is interpolated."""
+    lt, lp = live.tv_t, live.tv_pos
+    ok = (lt >= log.tv_t[0]) & (lt <= log.tv_t[-1]) if len(log.tv_t) > 1 else np.zeros(len(lt), bool)
+    if ok.sum() < 10:
+        return None
+    p = np.column_stack([np.interp(lt[ok], log.tv_t, log.tv_pos[:, i]) for i in range(3)])
+    d = np.linalg.norm(lp[ok] - p, axis=1)
+    return {"rms_m": round(float(np.sqrt(np.mean(d ** 2))), 4), "max_m": round(float(d.max()), 4), "samples": int(ok.sum()),
+            "mean_ned_m": [round(float(v), 4) for v in np.mean(lp[ok] - p, axis=0)]}
+
+
+def estimate_error(traces, truth, spec, follow_start_s: float | None = None) -> dict | None:
+    """PX4's estimate error (vehicle/state - the truth traces' truth/vehicle) over the follow, NED: horizontal
+    and height RMS, mean height error (+: the estimate reads high). None without samples."""
+    from sim.evaluate.metrics import compute_metrics
+
+    t0 = follow_start_s if follow_start_s is not None else compute_metrics(truth, spec).get("follow_start_s")
+    sel = traces.vs_t >= (t0 if t0 is not None else -math.inf)
+    if not sel.any() or len(truth.tv_t) < 2:
+        return None
+    tp = np.column_stack([np.interp(traces.vs_t[sel], truth.tv_t, truth.tv_pos[:, i]) for i in range(3)])
+    e = traces.vs_pos[sel] - tp
+    return {"horizontal_rms_m": float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, axis=1)))),
+            "height_rms_m": float(np.sqrt(np.mean(e[:, 2] ** 2))), "height_mean_m": float(np.mean(-e[:, 2]))}
+
+
+def px4_truth_metrics(args, traces, spec, run_start_wall: float, end: str | None, world_log: Path | None = None) -> dict:
+    """metrics.json's "px4" entry of a --px4 run: the link, how the vehicle ended, which frame the world's truth
+    and UWB were in (``truth_frame``) and, with --px4-ulog, the metrics against PX4's own ground truth from its
+    flight log (or why they could not be computed). Prints a short line."""
     import sys
 
     from sim.evaluate.metrics import compute_metrics
 
     out: dict = {"link": args.px4, "end": end or ("left as it was (--px4-no-land)" if args.px4_no_land else "not reached")}
+    if world_log is not None:
+        out.update(world_frame(world_log, asked=not args.px4_no_sim_truth))
+        print(f"uwbf sim: truth/vehicle and the UWB from {'PX4' + chr(39) + 's ground truth (vehicle/sim_truth)' if out['truth_frame'] == 'sim_truth' else 'the ' + out['truth_frame'] + ' frame'}",
+              file=sys.stderr)
+    if out.get("truth_frame") == "sim_truth":
+        # truth/vehicle was PX4's ground truth: its estimate error over the follow, live (the ULog gives it again)
+        e = estimate_error(traces, traces, spec)
+        if e is not None:
+            out["estimate_error_live"] = e
     if args.px4_ulog is not None:
         try:
             path = find_ulog(args.px4_ulog, newer_than=None if Path(args.px4_ulog).is_file() else run_start_wall - 5.0)
@@ -381,14 +513,12 @@ def px4_truth_metrics(args, traces, spec, run_start_wall: float, end: str | None
             m = compute_metrics(tr, spec)
             out["ulog"] = info
             out["truth_metrics"] = {k: m.get(k) for k in TRUTH_KEYS}
-            # PX4's estimate error (estimate - truth) over the follow, NED
-            t0 = m.get("follow_start_s")
-            sel = traces.vs_t >= (t0 if t0 is not None else -math.inf)
-            if sel.any():
-                tp = np.column_stack([np.interp(traces.vs_t[sel], tr.tv_t, tr.tv_pos[:, i]) for i in range(3)])
-                e = traces.vs_pos[sel] - tp
-                out["estimate_error"] = {"horizontal_rms_m": float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, axis=1)))),
-                                         "height_rms_m": float(np.sqrt(np.mean(e[:, 2] ** 2))), "height_mean_m": float(np.mean(-e[:, 2]))}
+            e = estimate_error(traces, tr, spec, m.get("follow_start_s"))
+            if e is not None:
+                out["estimate_error"] = e
+            if out.get("truth_frame") == "sim_truth":
+                # the live ground truth (gateway --sim-truth) against the log's, both in the estimate's frame
+                out["ulog"]["live_truth_vs_log"] = truth_agreement(traces, tr)
             print(f"uwbf sim: against PX4's ground truth ({path.name}, offset {info['time_offset_s']:.3f} s, match {info['match_rms_m']:.3f} m): "
                   + ", ".join(f"{k} {m[k]:.3f}" for k in ("range_err_rms_m", "height_err_rms_m", "min_separation_m") if m.get(k) is not None),
                   file=sys.stderr)

@@ -526,7 +526,7 @@ def judge(run: SimRun) -> int:
         if args.px4 is not None:
             from sim.external import px4_truth_metrics
 
-            extra_px4 = px4_truth_metrics(args, traces, spec, run.t_start_wall, run.px4_end)
+            extra_px4 = px4_truth_metrics(args, traces, spec, run.t_start_wall, run.px4_end, run.log_dir / "sim-world.log")
         summary = summarize([m])
         summary["scenario"] = sc.name
         summary["controller"] = sc.controller

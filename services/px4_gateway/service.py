@@ -28,6 +28,7 @@ from services.px4_gateway.link import LinkUrl, open_link, parse_link_url  # noqa
 from services.px4_gateway.params import SAFETY_PARAMS, check_params, decode_param_value, param_id_str  # noqa: E402
 from services.px4_gateway.refusals import RefusalReport, RefusalReporter  # noqa: E402
 from services.px4_gateway.setpoints import SetpointLimits, check_setpoint, position_target_args  # noqa: E402
+from services.px4_gateway.sim_truth import SimTruthAssembler  # noqa: E402
 from services.px4_gateway.telemetry import TelemetryAssembler  # noqa: E402
 from services.runtime import CommonSettings, RateLimitedLog, ServiceContext, load_settings, run_service  # noqa: E402
 
@@ -64,6 +65,7 @@ class Settings(CommonSettings, kw_only=True, forbid_unknown_fields=True):
     command_retry_s: Pos = 1.0
     command_attempts: Annotated[int, msgspec.Meta(ge=1, le=20)] = 3
     ack_settle_s: Annotated[float, msgspec.Meta(ge=0, le=2, description="window after the first final ack in which a second ack replaces it (s)")] = 0.15
+    sim_truth: Annotated[bool, msgspec.Meta(description="SIMULATION ONLY (PX4 SITL/SIH): ask for the simulator's ground truth (HIL_STATE_QUATERNION at state_rate_hz, and GPS_GLOBAL_ORIGIN) and publish it on vehicle/sim_truth in the estimate's local NED frame; a real vehicle has no ground truth: leave off")] = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -168,6 +170,9 @@ class Gateway:
         self.boot = time.monotonic()
         self.pub_state = ctx.bus.publisher("vehicle/state")
         self.pub_event = ctx.bus.publisher("vehicle/event")
+        self.sim_truth = SimTruthAssembler() if s.sim_truth else None
+        self.pub_sim_truth = ctx.bus.publisher("vehicle/sim_truth") if s.sim_truth else None
+        self._origin_next = 0.0  # --sim-truth: when to ask for GPS_GLOBAL_ORIGIN again while it has not come
         self.counts = {"setpoints_forwarded": 0, "setpoints_refused": 0, "setpoints_no_link": 0, "commands": 0,
                        "command_sends": 0, "vision_forwarded": 0, "gcs_to_fc": 0, "fc_to_gcs": 0, "link_losses": 0,
                        "bad_data": 0}
@@ -310,6 +315,12 @@ class Gateway:
                     self.tracker.on_ack(time.monotonic(), msg.command, msg.result)
         elif kind == "PARAM_VALUE":
             self.on_param_value(msg)
+        elif self.sim_truth is not None and kind in ("HIL_STATE_QUATERNION", "GPS_GLOBAL_ORIGIN"):
+            tp = self.sim_truth.on_message(msg, now)
+            if kind == "GPS_GLOBAL_ORIGIN" and self.sim_truth.origins == 1:
+                self.log.info("sim truth: the estimate's origin %s", self.sim_truth.health()["origin"])
+            if tp is not None:
+                self.pub_sim_truth.put(tp)
         for ev in events:
             if ev.kind == "status_text":
                 with self.tracker_lock:
@@ -410,7 +421,21 @@ class Gateway:
             # above then carries the new home set at arming)
             self.fc.send("command_long", self.s.target_system, self.s.target_component, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                          float(mavlink.MAVLINK_MSG_ID_HOME_POSITION), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        if self.sim_truth is not None:
+            self.request_sim_truth()
         self.start_param_check(mono)
+
+    def request_sim_truth(self) -> None:
+        """--sim-truth: the simulator's ground truth at the state rate, and the estimator's origin (PX4 sends
+        GPS_GLOBAL_ORIGIN on request and on an origin change: a 1 s interval costs nothing)."""
+        s = self.s
+        for msg_id, interval_us in ((mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 1e6 / s.state_rate_hz),
+                                    (mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1_000_000.0)):
+            self.fc.send("command_long", s.target_system, s.target_component, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                         float(msg_id), float(interval_us), 0.0, 0.0, 0.0, 0.0, 0.0)
+        self.fc.send("command_long", s.target_system, s.target_component, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                     float(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._origin_next = time.monotonic() + 2.0
 
     # --- main loop ----------------------------------------------------------------------------------------
     def run(self) -> None:
@@ -458,6 +483,9 @@ class Gateway:
                 self.publish_outcome(o)
             self.param_tick(mono)
             self.flush_refusals(mono)
+            st_ = self.sim_truth
+            if st_ is not None and st_.origin is None and self.tel.link_ok and mono >= self._origin_next:
+                self.request_sim_truth()  # PX4 has an origin only once its estimate has a global position
             if state is not None and (link_ok or mono - self.last_state_pub >= 1.0):
                 self.last_state_pub = mono
                 self.pub_state.put(state)
@@ -488,6 +516,7 @@ class Gateway:
             "params": {k: v for k, v in self.params.items()},
             "param_warnings": list(self.param_warnings),
             "mavlink_received": dict(self.tel.counts),
+            "sim_truth": None if self.sim_truth is None else self.sim_truth.health(),
         })
 
 

@@ -6,6 +6,8 @@ What it does, as real PX4 (shared/reference/px4-mavlink.md, px4-sih-response.md)
 GCS-type HEARTBEAT from the peer, split in 50-character chunks); offboard setpoints into the model (the
 proof of life; the model runs the offboard-loss failsafe); telemetry at PX4's default rates, changed by
 SET_MESSAGE_INTERVAL; GLOBAL_POSITION_INT and HOME_POSITION from a configured origin; AUTOPILOT_VERSION;
+the simulator's ground truth as PX4 SITL (SIH) sends it when asked (HIL_STATE_QUATERNION: the model's truth,
+lat / lon / alt about the estimate's origin, which GPS_GLOBAL_ORIGIN gives; both off until requested);
 the parameter protocol on the model's params dict with PX4's byte-packed integers; NAV_TAKEOFF / NAV_LAND.
 
 ``service(t)`` is called by the world after each step (t in s on the world's time base). No clock of its
@@ -49,8 +51,12 @@ DEFAULT_INTERVALS_S: dict[int, float] = {
     ML.MAVLINK_MSG_ID_ODOMETRY: 1.0 / 30.0,
     ML.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.2,
     ML.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
+    ML.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 0.0,  # SIH's ground truth: only when asked
+    ML.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.0,  # the estimate's origin: on request (PX4 also resends it on a change)
 }
 STREAMABLE = set(DEFAULT_INTERVALS_S) | {ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+NO_STATE = (ML.MAVLINK_MSG_ID_HEARTBEAT, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ML.MAVLINK_MSG_ID_HOME_POSITION,
+            ML.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, ML.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
 # PX4 parameters that the navigator / clients use but the vehicle model does not carry (PX4 defaults)
 EXTRA_PARAMS: dict[str, float | int] = {
     "MIS_TAKEOFF_ALT": 2.5,  # m above home, NAV_TAKEOFF without an altitude
@@ -427,6 +433,10 @@ class MavlinkVehicleEmulator:
         home = getattr(self.vehicle, "home_ned", None)
         return None if home is None else tuple(float(v) for v in home)
 
+    def _has_global(self) -> bool:
+        vp = getattr(self.vehicle, "vehicle_params", None)
+        return vp is None or bool(getattr(vp, "has_global_position", True))
+
     def _home_changed(self, t: float) -> None:
         """A new home (set at arming) goes out at once, then at the stream's interval."""
         home = self._home()
@@ -447,13 +457,13 @@ class MavlinkVehicleEmulator:
                 self._next_due[mid] = nxt
         if not due:
             return
-        state = self.vehicle.state_estimate(t)
+        state = self.vehicle.state_estimate(t) if any(m not in NO_STATE for m in due) else None
         for mid in due:
             self._send_message(mid, t, state)
 
     def _send_message(self, mid: int, t: float, state=None) -> None:
         veh = self.vehicle
-        if state is None and mid not in (ML.MAVLINK_MSG_ID_HEARTBEAT, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ML.MAVLINK_MSG_ID_HOME_POSITION):
+        if state is None and mid not in NO_STATE:
             state = veh.state_estimate(t)
         ms = self.boot_ms(t)
         mav = self.mav
@@ -496,6 +506,20 @@ class MavlinkVehicleEmulator:
             volts = state.battery_voltage_v
             mav.sys_status_send(sensors, sensors, sensors, 200, 0xFFFF if volts is None else int(volts * 1000), -1,
                                 -1 if frac is None else int(round(frac * 100)), 0, 0, 0, 0, 0, 0)
+        elif mid == ML.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+            if not self._has_global():
+                return
+            tr = veh.truth(t)  # the model's true pose, in its local NED (the estimate's frame: origin self.home)
+            lat, lon, alt = W.reproject(self.home, tr.x_m, tr.y_m, tr.z_m)
+            vx, vy, vz = (0.0 if v is None else v for v in (tr.vx_m_s, tr.vy_m_s, tr.vz_m_s))
+            mav.hil_state_quaternion_send(int(max(0.0, t - (self._t_boot or 0.0)) * 1e6), list(tr.q), 0.0, 0.0, 0.0,
+                                          int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                                          _cm(vx), _cm(vy), _cm(vz), 0, 0, 0, 0, 0)
+        elif mid == ML.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            if not self._has_global():
+                return  # PX4 sends it only once its estimate has a global position
+            mav.gps_global_origin_send(int(round(self.home[0] * 1e7)), int(round(self.home[1] * 1e7)), int(round(self.home[2] * 1000)),
+                                       int(max(0.0, t - (self._t_boot or 0.0)) * 1e6))
         elif mid == ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             mav.autopilot_version_send(CAPABILITIES, PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1)
 

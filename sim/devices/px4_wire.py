@@ -44,6 +44,25 @@ def mode_name(main: int, sub: int) -> str | None:
     return PX4_MODES.get((main, sub))
 
 
+# PX4's map projection (src/lib/geo/geo.cpp MapProjection, azimuthal equidistant) and its earth radius (geo.h)
+PX4_EARTH_RADIUS_M = 6_371_000.0
+
+
+def reproject(origin: tuple[float, float, float], x: float, y: float, z: float) -> tuple[float, float, float]:
+    """(lat deg, lon deg, alt m AMSL) of local NED (x, y, z) m about ``origin`` (lat deg, lon deg, alt m), as
+    PX4's MapProjection::reproject and alt = ref_alt - z: how PX4's local and global positions relate."""
+    lat0, lon0 = math.radians(origin[0]), math.radians(origin[1])
+    xr, yr = x / PX4_EARTH_RADIUS_M, y / PX4_EARTH_RADIUS_M
+    c = math.sqrt(xr * xr + yr * yr)
+    if c > 0:
+        sc, cc = math.sin(c), math.cos(c)
+        lat = math.asin(cc * math.sin(lat0) + xr * sc * math.cos(lat0) / c)
+        lon = lon0 + math.atan2(yr * sc, c * math.cos(lat0) * cc - xr * math.sin(lat0) * sc)
+    else:
+        lat, lon = lat0, lon0
+    return math.degrees(lat), math.degrees(lon), origin[2] - z
+
+
 # the integer MAV_PARAM_TYPEs (their values byte-packed in the float)
 INT_PARAM_TYPES = frozenset((ML.MAV_PARAM_TYPE_UINT8, ML.MAV_PARAM_TYPE_INT8, ML.MAV_PARAM_TYPE_UINT16,
                              ML.MAV_PARAM_TYPE_INT16, ML.MAV_PARAM_TYPE_UINT32, ML.MAV_PARAM_TYPE_INT32,
