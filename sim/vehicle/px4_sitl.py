@@ -143,8 +143,12 @@ def export_ulog(ulog_path, out_dir, prefix: str, rate_hz: float = 25.0) -> list:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for key in ("estimate", "truth"):
-        tr = d[key]
+    # truth_ef: SIH's ground truth in the estimate's frame (about the estimator's origin, as px4-gateway --sim-truth
+    # gives it live); "truth" is SIH's own local frame (its origin, which is not the estimator's)
+    for key in ("estimate", "truth", "truth_ef"):
+        tr = d.get("truth_estimate_frame" if key == "truth_ef" else key)
+        if tr is None:
+            continue
         t = np.arange(tr["t"][0], tr["t"][-1], 1.0 / rate_hz)
         cols = [np.interp(t, tr["t"], tr["pos"][:, i]) for i in range(3)] + [np.interp(t, tr["t"], tr["vel"][:, i]) for i in range(3)]
         cols.append(np.interp(t, tr["t"], np.unwrap(tr["yaw"])))
@@ -157,30 +161,32 @@ def export_ulog(ulog_path, out_dir, prefix: str, rate_hz: float = 25.0) -> list:
     return written
 
 
-def read_export(prefix) -> tuple[dict, dict]:
-    """An exported run (``<prefix>_estimate.csv``, ``<prefix>_truth.csv``, as ``export_ulog`` writes them)."""
+def read_export(prefix, frame: str = "sih") -> tuple[dict, dict]:
+    """An exported run (``<prefix>_estimate.csv``, ``<prefix>_truth.csv``, as ``export_ulog`` writes them); with
+    ``frame`` "estimate" the truth in the estimate's frame (``<prefix>_truth_ef.csv``, runs 5 on)."""
     import numpy as np
 
     out = []
-    for key in ("estimate", "truth"):
+    for key in ("estimate", "truth" if frame == "sih" else "truth_ef"):
         a = np.genfromtxt(f"{prefix}_{key}.csv", delimiter=",", names=True)
         out.append({"t": np.asarray(a["time_boot_s"], float), **{k: np.asarray(a[k], float) for k in ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s")}})
     return out[0], out[1]
 
 
-def fit_export(prefix) -> dict:
+def fit_export(prefix, frame: str = "sih") -> dict:
     """Estimate - truth of an exported SITL follow: ``ground`` before the take-off (truth above 0.1 m), ``air``
     from 10 s after it to 10 s before the truth comes below 0.3 m again (the landing)."""
     import numpy as np
 
-    est, truth = read_export(prefix)
-    up = np.nonzero(truth["z_m"] < -0.1)[0]
+    est, truth = read_export(prefix, frame)
+    _, sih = read_export(prefix, "sih")  # the windows from SIH's own frame (its ground is z = 0; the estimate's is not)
+    up = np.nonzero(sih["z_m"] < -0.1)[0]
     if len(up) == 0:
         raise ValueError(f"{prefix}: the vehicle never took off")
-    t_up = float(truth["t"][up[0]])
-    high = np.nonzero(truth["z_m"] < -0.3)[0]
-    t_down = float(truth["t"][high[-1]])
-    return session_errors(est, truth, {"ground": (float(truth["t"][0]) + 1.0, t_up - 1.0), "air": (t_up + 10.0, t_down - 10.0)})
+    t_up = float(sih["t"][up[0]])
+    high = np.nonzero(sih["z_m"] < -0.3)[0]
+    t_down = float(sih["t"][high[-1]])
+    return session_errors(est, truth, {"ground": (max(float(truth["t"][0]), float(est["t"][0])) + 1.0, t_up - 1.0), "air": (t_up + 10.0, t_down - 10.0)})
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -193,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.vehicle.px4_sitl", description=main.__doc__.split(": ", 1)[1])
     ap.add_argument("--fit", metavar="DIR", default="data/px4-sih", help="a session folder laid out as data/px4-sih (default), or an exported run's prefix (data/px4-sitl/run-1)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--frame", choices=["sih", "estimate"], default="sih",
+                    help="an exported run's truth: sih (SIH's local frame, default) or estimate (the estimate's frame, <prefix>_truth_ef.csv)")
     ap.add_argument("--export", metavar="ULOG", default=None, help="instead: write a flight log's estimate and ground truth as CSV (25 Hz) into --out")
     ap.add_argument("--out", default="data/px4-sitl", help="--export: the folder (default data/px4-sitl)")
     ap.add_argument("--prefix", default=None, help="--export: file name prefix (default: the log's name)")
@@ -208,14 +216,14 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         return 0
     try:
-        stats = fit_export(a.fit) if Path(f"{a.fit}_estimate.csv").exists() else fit_px4_sih(a.fit)
+        stats = fit_export(a.fit, a.frame) if Path(f"{a.fit}_estimate.csv").exists() else fit_px4_sih(a.fit)
     except (OSError, KeyError, ValueError) as exc:
         print(f"python -m sim.vehicle.px4_sitl: {a.fit}: {exc}", file=sys.stderr)
         return 2
     if a.json:
         print(json.dumps(stats, indent=1))
         return 0
-    print(f"estimate - truth in {a.fit} (mean / std / correlation time)")
+    print(f"estimate - truth in {a.fit}{' (truth in the estimate frame)' if a.frame == 'estimate' else ''} (mean / std / correlation time)")
     for win, row in stats.items():
         print(f"  {win}: " + "; ".join(f"{k} {v['mean']:+.3f} / {v['std']:.3f} / {v['tau_s']:.1f} s" for k, v in row.items()))
     return 0

@@ -1,6 +1,7 @@
-"""The `px4-sitl` estimate grade (sim/vehicle/px4_sitl.py) against the real PX4 SITL session of data/px4-sih:
-the model, driven by the session's own setpoints, shows the estimate errors the real PX4 showed (height reading
-high, the horizontal walk, the velocity-estimate error), and its take-off stall delays the follow as it did."""
+"""The `px4-sitl` estimate grade (sim/vehicle/px4_sitl.py) against the real PX4 SITL session of data/px4-sih
+and the fit runs of data/px4-sitl: the model, driven by the session's own setpoints, shows the estimate errors
+the real PX4 showed (the height walk, the horizontal walk, the velocity-estimate error), and its take-off stall
+delays the follow as it did."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ import numpy as np
 import pytest
 
 from sim.evaluate import resolve, run_scenario
-from sim.vehicle.model import VehicleModel
 from sim.vehicle.params import VehicleParams
 from sim.vehicle.px4_sitl import PX4_SITL_VEHICLE, fit_px4_sih, replay_errors
 from sim.vehicle.sih import default_dataset_dir, load_session
@@ -30,18 +30,24 @@ def _mean(runs, win, axis, what):
     return float(np.mean([r[win][axis][what] for r in runs]))
 
 
-def test_the_height_estimate_is_off_by_as_much_as_on_real_px4(stats):
+def test_the_height_estimate_walks_as_on_real_px4_in_the_estimates_frame(stats):
+    from pathlib import Path
+
+    from sim.vehicle.px4_sitl import fit_export
+
     real, runs = stats
-    # about 0.4 m for the whole session, its sign the session's (data/px4-sih: high; the fit run of
-    # data/px4-sitl: low): drawn per seed
-    for win in ("ground", "air"):
-        for r in runs:
-            assert abs(r[win]["z_m"]["mean"]) == pytest.approx(abs(real[win]["z_m"]["mean"]), abs=0.15), win
-    signs = {np.sign(VehicleModel(VehicleParams.from_cfg({"estimate": "px4-sitl"}), np.random.default_rng(s)).state_estimate(0.0).z_m)
-             for s in range(12)}
-    assert signs == {-1.0, 1.0}
-    # in the air it wanders by about as much (0.33 m std over the session) and as slowly (6 s)
+    # in the estimate's own frame (SIH's truth about the estimator's origin: data/px4-sitl run-5, run-6) PX4's
+    # height estimate has no session offset to speak of (-0.02 / -0.04 m in the air); the model's neither
+    data = Path(__file__).resolve().parents[2] / "data" / "px4-sitl"
+    ef = [fit_export(data / f"run-{n}", "estimate") for n in (5, 6)]
+    real_mean = float(np.mean([e["air"]["z_m"]["mean"] for e in ef]))
+    assert abs(real_mean) < 0.1
+    for r in runs:
+        assert r["air"]["z_m"]["mean"] == pytest.approx(real_mean, abs=0.15)
+    # in the air it wanders by about as much (std is frame-independent: 0.33 m in data/px4-sih, 0.26 / 0.33 in
+    # run-5 / run-6) and as slowly (4-7 s)
     assert 0.6 < _mean(runs, "air", "z_m", "std") / real["air"]["z_m"]["std"] < 1.4
+    assert 0.6 < _mean(runs, "air", "z_m", "std") / float(np.mean([e["air"]["z_m"]["std"] for e in ef])) < 1.4
     assert 2.0 < _mean(runs, "air", "z_m", "tau_s") < 10.0
 
 
@@ -96,12 +102,12 @@ def test_the_take_off_stall_delays_the_follow_by_about_ten_seconds():
     plain, stalled = start(0.0), start(1.0)
     assert 6.0 < plain < 12.0
     assert 7.0 < stalled - plain < 13.0  # real PX4: 7.9 s without, 19.4 s with the stall
-    assert PX4_SITL_VEHICLE["takeoff_stall_prob"] == 0.5
+    assert PX4_SITL_VEHICLE["takeoff_stall_prob"] == 0.7  # 7 of the 10 real take-offs known stalled
 
 
 def test_px4_sitl_values_can_be_overridden_and_are_checked():
     p = VehicleParams.from_cfg({"estimate": "px4-sitl", "gps_offset_ned_m": [0.0, 0.0, -0.2]})
-    assert p.gps_offset_ned_m == (0.0, 0.0, -0.2) and p.takeoff_stall_prob == 0.5
+    assert p.gps_offset_ned_m == (0.0, 0.0, -0.2) and p.takeoff_stall_prob == 0.7
     with pytest.raises(ValueError, match="takeoff_stall_prob"):
         VehicleParams.from_cfg({"estimate": "px4-sitl", "takeoff_stall_prob": 1.5})
     with pytest.raises(ValueError, match="gps_velocity_sigma_m_s"):
@@ -158,7 +164,7 @@ def test_px4_ulog_truth_replaces_the_estimate_on_the_run_timeline(tmp_path):
     m = compute_metrics(new, res.spec)
     for k in ("height_err_rms_m", "range_err_rms_m", "min_separation_m"):
         assert m[k] == pytest.approx(res.metrics[k], rel=0.02, abs=0.01), k
-    # the estimate reads ~0.4 m high: against it the height error looks far smaller than it is
+    # the estimate walks (0.3 m std): against it the height error looks far smaller than it is
     assert est_metrics["height_err_rms_m"] < 0.5 * m["height_err_rms_m"]
     # PX4's lockstep clock at 0.98x the wall clock (as SITL ran): found, and the truth lands where it belongs
     def rows_slow(t, pos, yaw):
