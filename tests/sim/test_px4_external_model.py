@@ -119,7 +119,7 @@ def _write_ulog(path, topics) -> None:
     reads): ``topics`` = {name: (fields [(c type, name)], rows [tuples, timestamp in us first])}."""
     import struct
 
-    code = {"uint64_t": "Q", "float": "f"}
+    code = {"uint64_t": "Q", "float": "f", "double": "d", "bool": "?"}
     out = bytearray(b"ULog\x01\x12\x35" + bytes([1]) + struct.pack("<Q", 0))
 
     def msg(kind: str, payload: bytes) -> None:
@@ -186,3 +186,33 @@ def test_px4_ulog_truth_replaces_the_estimate_on_the_run_timeline(tmp_path):
     (tmp_path / "junk.ulg").write_bytes(b"not a log")
     with pytest.raises(UlogError, match="not a readable ULog|no vehicle_local_position"):
         truth_traces_from_ulog(as_run, tmp_path / "junk.ulg")
+
+
+def test_ulog_truth_in_the_estimates_frame_is_sihs_truth_about_the_estimators_origin(tmp_path):
+    """The offline form of px4-gateway --sim-truth: SIH's global ground truth projected about the estimator's
+    origin (vehicle_local_position ref_lat / ref_lon / ref_alt) is SIH's local truth moved by the offset between
+    the two origins (what PX4 SITL showed: -0.105, +0.133, -0.513 m, constant)."""
+    from sim.devices.px4_wire import reproject
+    from sim.vehicle.ulog import read_ulog_positions
+
+    sih_origin = (47.397742, 8.545594, 488.0)
+    offset = (-0.105, 0.133, -0.513)  # SIH's origin in the estimator's frame
+    ekf_origin = reproject(sih_origin, -offset[0], -offset[1], -offset[2])
+    t = np.arange(0.0, 20.0, 0.02)
+    p = np.column_stack([3.0 * np.sin(0.3 * t), 20.0 * t / 20.0, -2.0 + 0.2 * np.cos(t)])
+    us = [int(round((ti + 100.0) * 1e6)) for ti in t]
+    lf = [("uint64_t", "timestamp")] + [("float", k) for k in ("x", "y", "z", "vx", "vy", "vz", "heading")]
+    ef = lf + [("double", "ref_lat"), ("double", "ref_lon"), ("float", "ref_alt"), ("bool", "xy_global"), ("bool", "z_global")]
+    gf = [("uint64_t", "timestamp"), ("double", "lat"), ("double", "lon"), ("float", "alt")]
+    est = [(u, *(float(v) for v in pi + offset), 0.0, 0.0, 0.0, 0.0, *ekf_origin, True, True) for u, pi in zip(us, p)]
+    loc = [(u, *map(float, pi), 0.0, 0.0, 0.0, 0.0) for u, pi in zip(us, p)]
+    glob = [(u, *reproject(sih_origin, *map(float, pi))) for u, pi in zip(us, p)]
+    log = tmp_path / "ef.ulg"
+    _write_ulog(log, {"vehicle_local_position": (ef, est), "vehicle_local_position_groundtruth": (lf, loc),
+                      "vehicle_global_position_groundtruth": (gf, glob)})
+    d = read_ulog_positions(log)
+    got = d["truth_estimate_frame"]
+    assert len(got["t"]) == len(t)
+    # the estimate here is exact in its own frame: the converted truth equals it (float32 altitude: < 0.1 mm)
+    assert np.abs(got["pos"] - (p + np.array(offset))).max() < 2e-3
+    assert np.abs(d["truth"]["pos"] - p).max() < 1e-4  # SIH's own frame is untouched
