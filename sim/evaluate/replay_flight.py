@@ -339,6 +339,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     ap.add_argument("--accel-psd", type=float, default=REPLAY_TUNED_PARAMS.accel_psd_m2_s3, help="tracker process noise, m^2/s^3")
     ap.add_argument("--average-n", type=int, default=REPLAY_TUNED_PARAMS.average_n, help="firmware PAVRG the tracker models")
+    ap.add_argument("--aoa-bias-sigma-deg", type=float, default=0.0,
+                    help="opt-in: the AoA error as a Gauss-Markov tracker state of this stationary std, deg (0: off; "
+                         "tried in issue 16, it does not help on these flights: python -m sim.evaluate.replay_study)")
+    ap.add_argument("--aoa-bias-tau-s", type=float, default=REPLAY_TUNED_PARAMS.aoa_bias_tau_s, help="... and its time constant, s")
     ap.add_argument("--no-select", action="store_true",
                     help="other-flight calibration: a constant AoA/range offset and the fixed tracker settings "
                          "(--accel-psd, 6 deg), instead of choosing the model form and settings by cross-validation "
@@ -349,7 +353,8 @@ def main(argv: list[str] | None = None) -> int:
 
     d = Path(args.dir)
     try:
-        params = replace(REPLAY_TUNED_PARAMS, accel_psd_m2_s3=args.accel_psd, average_n=args.average_n)
+        params = replace(REPLAY_TUNED_PARAMS, accel_psd_m2_s3=args.accel_psd, average_n=args.average_n,
+                         aoa_bias_sigma_rad=math.radians(args.aoa_bias_sigma_deg), aoa_bias_tau_s=args.aoa_bias_tau_s)
         params.validate()
     except ValueError as exc:
         print(f"uwbf replay-flight: {exc}", file=sys.stderr)

@@ -234,6 +234,22 @@ def test_missing_file_exits_2(tmp_path):
     assert "time_vec.csv" in p.stderr
 
 
+def test_aoa_bias_flags_reach_the_tracker_and_bad_values_exit_2(tmp_path):
+    """--aoa-bias-sigma-deg / --aoa-bias-tau-s (the opt-in Gauss-Markov AoA bias state, issue 16): a bad value is
+    refused naming the tracker setting; a valid one changes the tracker's numbers (and not the raw methods')."""
+    for flag, val, name in (("--aoa-bias-sigma-deg", "-1", "aoa_bias_sigma_rad"), ("--aoa-bias-tau-s", "0", "aoa_bias_tau_s")):
+        p = subprocess.run(uwbf_cmd("replay-flight", str(A), "--no-figures", flag, val), cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert p.returncode == 2 and name in p.stderr and "Traceback" not in p.stderr
+    docs = []
+    for extra in ((), ("--aoa-bias-sigma-deg", "5", "--aoa-bias-tau-s", "3")):
+        p = subprocess.run(uwbf_cmd("replay-flight", str(A), "--calibrate-from", str(B), "--no-select", "--json", "--no-figures", *extra),
+                           cwd=REPO, capture_output=True, text=True, timeout=180)
+        assert p.returncode == 0, p.stderr
+        docs.append(json.loads(p.stdout))
+    assert docs[0]["paper_raw_calibrated"] == docs[1]["paper_raw_calibrated"]
+    assert docs[0]["tracker"]["rms_m"] != docs[1]["tracker"]["rms_m"]
+
+
 def test_flight_target_by_name_drives_the_other_flights_path():
     """paper-real-17-13-45 (the flight-path scenario): the robot path of the other flight, chosen by name."""
     from sim.scenarios import load_scenario

@@ -1,0 +1,346 @@
+"""`python -m sim.evaluate.replay_study FLIGHT_A FLIGHT_B`: what the tracker could and could not gain on the real
+flights (issue 16), each idea fitted on one flight and judged on the other (each calibrated from the other,
+exactly as `uwbf replay-flight --calibrate-from`).
+
+Rows are labelled by what they may use:
+
+* ``online``: only what the drone has in flight (its PX4 pose and yaw, the UWB samples, the tracker's state);
+  any table is fitted on the OTHER flight with the same online input computed there;
+* ``oracle``: uses the motion capture of the judged flight (the robot's true heading or speed, the true angle
+  error): not usable online; it bounds what a perfect estimate of that quantity would give;
+* ``bound``: an optimistic bound of another kind (settings tuned on the judged flight itself, a future sample).
+
+Each row gives the tracker's 2-D RMS and worst axis, the calibrated raw method's with the same AoA correction
+(where a row corrects the angle), and the AoA error RMS left on the judged flight (true averaged array angle
+minus the corrected measurement, fresh rows 15..1200, the constant offset removed by the other flight's
+calibration). Frames and rows as in flight.py. Pure helpers at the top; ``study`` runs one direction.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from services.follower.tracker import TargetTracker, TrackerParams
+from sim.evaluate import flight as fl
+from sim.evaluate import flight_fit as ff
+from sim.evaluate.replay_flight import error_metrics, paper_raw_calibrated_estimate, worst_axis
+
+TABLE_BIN_DEG = 10.0  # bins of the tag-orientation table (relative heading), deg
+TABLE_MIN_COUNT = 15  # fewest fresh rows a bin needs to get a value
+
+
+# ---------------------------------------------------------------------------------------------- pure helpers
+def causal_mean(a: np.ndarray, n: int) -> np.ndarray:
+    """Mean of a[i-n+1 .. i] (fewer at the start): what an online filter has at row i."""
+    a = np.asarray(a, dtype=float)
+    c = np.concatenate([[0.0], np.cumsum(a)])
+    i = np.arange(len(a))
+    j = np.maximum(0, i - n + 1)
+    return (c[i + 1] - c[j]) / (i + 1 - j)
+
+
+def centred_mean(a: np.ndarray, n: int) -> np.ndarray:
+    """Mean over n rows centred on each row (edges padded): uses the future, for oracles only."""
+    a = np.asarray(a, dtype=float)
+    return np.convolve(np.pad(a, (n // 2, n - 1 - n // 2), mode="edge"), np.ones(n) / n, mode="valid")
+
+
+def fresh_mask(f: fl.Flight) -> np.ndarray:
+    """Rows 15..1200 that carry a fresh UWB sample."""
+    m = np.zeros(len(f.t), dtype=bool)
+    m[fl.FIRST_ROW : fl.LAST_ROW] = True
+    return m & ~fl.stale_rows(f)
+
+
+def aoa_error_rad(f: fl.Flight, average_n: int = 10) -> np.ndarray:
+    """True averaged array angle (mocap) minus the measured AoA, rad, per row (the correction a perfect table gives)."""
+    _, avg = fl.true_measurements(f, fl.setup_geometry(f), average_n)
+    return avg - np.deg2rad(f.aoa_deg)
+
+
+def with_aoa_correction(f: fl.Flight, corr_rad: np.ndarray) -> fl.Flight:
+    """A copy of the flight whose fresh rows' AoA carry ``corr_rad``; a stale row repeats the previous row's
+    corrected angle, so that stale_rows finds the same rows."""
+    stale = fl.stale_rows(f)
+    a = np.array(f.aoa_deg, dtype=float)
+    c = np.rad2deg(np.asarray(corr_rad, dtype=float))
+    for i in range(1, len(a)):
+        a[i] = a[i - 1] if stale[i] else f.aoa_deg[i] + c[i]
+    return replace(f, aoa_deg=a)
+
+
+def heading_from_track(xy: np.ndarray, window_rows: int, min_speed_m_s: float = 0.05, dt_s: float = 0.1) -> np.ndarray:
+    """Causal heading (rad) of a planar track: the direction of xy[i] - xy[i - window], held while the chord's
+    speed is below ``min_speed_m_s`` (or above 1 m/s: a glitch); 0 before the first motion."""
+    xy = np.asarray(xy, dtype=float)
+    v = np.zeros_like(xy)
+    v[window_rows:] = (xy[window_rows:] - xy[:-window_rows]) / (window_rows * dt_s)
+    sp = np.hypot(v[:, 0], v[:, 1])
+    h = np.arctan2(v[:, 1], v[:, 0])
+    out = np.zeros(len(xy))
+    last = 0.0
+    for i in range(len(xy)):
+        if min_speed_m_s < sp[i] < 1.0:
+            last = h[i]
+        out[i] = last
+    return out
+
+
+def heading_from_path(xy: np.ndarray, length_m: float, max_rows: int = 600) -> np.ndarray:
+    """Causal path-tangent heading (rad): the direction from the latest earlier point at least ``length_m`` away
+    to the current one (over at most ``max_rows``), held when there is none; NaN before the first."""
+    xy = np.asarray(xy, dtype=float)
+    ok = np.all(np.isfinite(xy), axis=1)
+    out = np.full(len(xy), np.nan)
+    last = math.nan
+    for i in range(len(xy)):
+        if ok[i]:
+            lo = max(0, i - max_rows)
+            d = xy[lo:i] - xy[i]
+            far = np.flatnonzero(np.all(np.isfinite(d), axis=1) & (np.hypot(d[:, 0], d[:, 1]) >= length_m))
+            if len(far):
+                e = xy[i] - xy[lo + far[-1]]
+                last = math.atan2(e[1], e[0])
+        out[i] = last
+    return out
+
+
+def kinematic_heading(f: fl.Flight, window_rows: int, aoa_offset_rad: float = 0.0) -> np.ndarray:
+    """Online heading of the target relative to the line of sight (rad) from the drone's kinematics: the target's
+    velocity along the line of sight is the range rate plus the drone's radial velocity, across it the range
+    times the yaw rate (the follower keeps the target ahead) plus the drone's lateral velocity; causal means
+    over ``window_rows``. PX4 yaw and position, the measured range and AoA only."""
+    yaw = np.unwrap(f.yaw)
+    yaw_rate = causal_mean(np.gradient(yaw) * 10.0, window_rows)
+    vx = causal_mean(np.gradient(f.pos_est[:, 0]) * 10.0, window_rows)
+    vy = causal_mean(np.gradient(f.pos_est[:, 1]) * 10.0, window_rows)
+    los = f.yaw + np.deg2rad(f.aoa_deg) + aoa_offset_rad
+    v_par = vx * np.cos(los) + vy * np.sin(los)
+    v_perp = -vx * np.sin(los) + vy * np.cos(los)
+    r = f.range - fl.DRIVER_RANGE_OFFSET_M
+    r_dot = causal_mean(np.gradient(r) * 10.0, window_rows)
+    return np.arctan2(r * yaw_rate + v_perp, r_dot + v_par)
+
+
+def relative_heading(heading_rad: np.ndarray, los_rad: np.ndarray) -> np.ndarray:
+    """The robot's heading minus the line of sight drone -> robot, wrapped to (-pi, pi]."""
+    return np.angle(np.exp(1j * (np.asarray(heading_rad) - np.asarray(los_rad))))
+
+
+def bin_table(x: np.ndarray, y: np.ndarray, mask: np.ndarray, bin_deg: float = TABLE_BIN_DEG, min_count: int = TABLE_MIN_COUNT):
+    """(bin centres rad, median y per bin) over the rows of ``mask`` with a finite x; bins with fewer than
+    ``min_count`` rows are left out. Raises ValueError if no bin is left."""
+    edges = np.deg2rad(np.arange(-180.0, 180.0 + bin_deg / 2, bin_deg))
+    m = np.asarray(mask, dtype=bool) & np.isfinite(x)
+    centres, vals = [], []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        s = m & (x >= lo) & (x < hi)
+        if s.sum() >= min_count:
+            centres.append(0.5 * (lo + hi))
+            vals.append(float(np.median(y[s])))
+    if not centres:
+        raise ValueError("no bin of the table has enough rows")
+    return np.array(centres), np.array(vals)
+
+
+def table_value(x: np.ndarray, centres: np.ndarray, vals: np.ndarray, default: float) -> np.ndarray:
+    """The table linearly interpolated at x (held flat beyond its ends); ``default`` where x is not finite."""
+    x = np.asarray(x, dtype=float)
+    return np.where(np.isfinite(x), np.interp(np.nan_to_num(x), centres, vals), default)
+
+
+def mocap_line_of_sight(f: fl.Flight) -> np.ndarray:
+    d = f.target - f.pos_mocap
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
+# ---------------------------------------------------------------------------------------------- oracle tracker
+class _SpeedOracleTracker(TargetTracker):
+    """The tracker plus a pseudo-measurement of the target's TRUE speed (mocap) after each accepted sample:
+    an oracle of the 'a ground robot keeps its speed' constraint. Uses the tracker's update step (_apply)."""
+
+    speed_of_t = None  # callable t -> true speed m/s or None (standing)
+    sigma_m_s = 0.02
+
+    def update(self, t, range_m, aoa_rad, drone_pos_ned, yaw_rad, roll_rad=0.0, pitch_rad=0.0):
+        res = super().update(t, range_m, aoa_rad, drone_pos_ned, yaw_rad, roll_rad, pitch_rad)
+        s = self.speed_of_t(t) if self.speed_of_t is not None else None
+        if s is not None and self.x is not None and res.kind in ("joint", "range"):
+            vx, vy = float(self.x[2]), float(self.x[3])
+            h = math.hypot(vx, vy)
+            if h > 0.02:
+                H = np.zeros((1, self._dim))
+                H[0, 2], H[0, 3] = vx / h, vy / h
+                self._adapting = False  # not the range channel: leave the range noise adaptation alone
+                self._apply(np.array([s]), np.array([h]), H, np.array([[self.sigma_m_s**2]]), 1e9)
+                self._adapting = True
+        return res
+
+
+def _true_speed_fn(f: fl.Flight):
+    xy = f.target[:, :2]
+    w = 11
+    v = np.zeros_like(xy)
+    v[w // 2 : len(xy) - w // 2] = (xy[w - 1 :] - xy[: len(xy) - w + 1]) / ((w - 1) * 0.1)
+    sp = np.hypot(v[:, 0], v[:, 1])
+    t0 = float(f.t[0])
+
+    def fn(t: float):
+        i = min(max(int(round((t - t0) / 0.1)), 0), len(sp) - 1)
+        return float(sp[i]) if 0.05 < sp[i] < 0.5 else None
+
+    return fn
+
+
+def _run_speed_oracle(f: fl.Flight, params: TrackerParams, cal, sigma_m_s: float) -> np.ndarray:
+    """run_tracker's loop with the speed-oracle tracker (the same rows, stale handling and lab frame)."""
+    g = fl.setup_geometry(f, params.antenna_height_m)
+    p = replace(params, tag_height_m=g.tag_height_m, ground_z_m=g.ground_below_takeoff_m)
+    tr = _SpeedOracleTracker(p, cal)
+    tr.speed_of_t = _true_speed_fn(f)
+    tr.sigma_m_s = sigma_m_s
+    stale = fl.stale_rows(f)
+    est = np.full((len(f.t), 2), np.nan)
+    for i in range(fl.FIRST_ROW, min(fl.LAST_ROW, len(f.t))):
+        t = float(f.t[i])
+        if stale[i]:
+            tr.skip_frame(t, f.pos_est[i], float(f.yaw[i]))
+        else:
+            tr.update(t, float(f.range[i]) - fl.DRIVER_RANGE_OFFSET_M, math.radians(float(f.aoa_deg[i])), f.pos_est[i], float(f.yaw[i]))
+        e = tr.estimate(t)
+        if e is not None:
+            est[i] = e[0] + f.pos_mocap[fl.FIRST_ROW, :2]
+    return est
+
+
+# ---------------------------------------------------------------------------------------------- the study
+def _short(m: dict) -> dict:
+    return {"rms_m": m["rms_m"], "worst_axis_m": worst_axis(m)}
+
+
+def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
+    """Every row of the study for flight ``f`` calibrated (and every table fitted) on ``other``."""
+    ff.check_other_flight(f, other)
+    model, params, best, _ = ff.select_flight_calibration(other)
+    offset = float(model.coef_rad[0]) if model.aoa_degree == 0 and model.range_degree == 0 else 0.0
+    err_f, err_o = aoa_error_rad(f, params.average_n), aoa_error_rad(other, params.average_n)
+    mf, mo = fresh_mask(f), fresh_mask(other)
+    base_err = err_f - offset  # what is left after the constant calibration
+    rows: list[dict] = []
+
+    def add(name: str, kind: str, est=None, corr=None, p: TrackerParams | None = None, note: str = ""):
+        ff_ = f if corr is None else with_aoa_correction(f, corr)
+        if est is None:
+            est = fl.run_tracker(ff_, p or params, model)["est"]
+        row = {"name": name, "kind": kind, "tracker": _short(error_metrics(est, f)), "note": note}
+        raw = paper_raw_calibrated_estimate(ff_, model, (p or params).antenna_height_m)
+        row["raw_calibrated"] = _short(error_metrics(raw, f))
+        left = base_err - (0.0 if corr is None else corr)
+        row["aoa_err_rms_deg"] = float(np.degrees(np.sqrt(np.mean(left[mf] ** 2))))
+        rows.append(row)
+
+    add("tracker as replay-flight reports it", "online",
+        note=f"selected inside {other.name}: aoa sigma {best.aoa_sigma_deg} deg, accel {best.accel_psd_m2_s3}")
+
+    # 1. the AoA error as a Gauss-Markov state (bounded variance), the fast part's sigma below the total
+    gm = ((5.0, 1.0, 2.0), (5.0, 3.0, 2.0), (8.0, 3.0, 2.0), (5.0, 3.0, 4.0)) if not quick else ((5.0, 3.0, 2.0),)
+    for sig, tau, fast in gm:
+        p = replace(params, aoa_bias_sigma_rad=math.radians(sig), aoa_bias_tau_s=tau, aoa_sigma_rad=math.radians(fast))
+        add(f"Gauss-Markov AoA bias: sigma {sig:g} deg, tau {tau:g} s, fast part {fast:g} deg", "online", p=p)
+
+    # 2. the tag-orientation table (robot heading minus line of sight), with online headings
+    def cross_table(name, kind, x_f, x_o, note=""):
+        c, v = bin_table(x_o, err_o - offset, mo)
+        add(name, kind, corr=table_value(x_f, c, v, 0.0), note=note)
+
+    est_o = fl.run_tracker(other, params, fl_calibration_self(other, params))["est"]  # the other flight's own online track
+    est_f = fl.run_tracker(f, params, model)["est"]
+    pos_o = other.pos_est[:, :2] + other.pos_mocap[fl.FIRST_ROW, :2]
+    pos_f = f.pos_est[:, :2] + f.pos_mocap[fl.FIRST_ROW, :2]
+    los_o = np.arctan2(*(est_o - pos_o)[:, ::-1].T)
+    los_f = np.arctan2(*(est_f - pos_f)[:, ::-1].T)
+    for length in ((1.0, 1.5) if not quick else (1.5,)):
+        cross_table(f"table, heading from the tracked path over {length:g} m", "online",
+                    relative_heading(heading_from_path(est_f, length), los_f), relative_heading(heading_from_path(est_o, length), los_o),
+                    note="table fitted on the other flight's own tracked path")
+    cross_table("table, kinematic heading (yaw rate, PX4 velocity, range rate; 5 s)", "online",
+                kinematic_heading(f, 50, offset), kinematic_heading(other, 50, offset))
+    for w in (21, 51):
+        cross_table(f"table, MOCAP robot heading ({(w - 1) / 10:g}-s causal chord)", "oracle",
+                    relative_heading(heading_from_track(f.target[:, :2], w), mocap_line_of_sight(f)),
+                    relative_heading(heading_from_track(other.target[:, :2], w), mocap_line_of_sight(other)))
+
+    # 3. the robot's true speed as a pseudo-measurement, with the bias state free to move
+    p = replace(params, aoa_bias_sigma_rad=math.radians(5.0), aoa_bias_tau_s=5.0, aoa_sigma_rad=math.radians(2.0))
+    add("TRUE robot speed (0.03 m/s) + Gauss-Markov bias 5 deg / 5 s", "oracle", est=_run_speed_oracle(f, p, model, 0.03), p=p)
+
+    # 4. bounds
+    if not quick:
+        grid = [(s, q) for s in (2.0, 4.0, 6.0, 10.0) for q in (0.001, 0.005, 0.02, 0.1)]
+        scored = []
+        for s, q in grid:
+            pg = replace(params, aoa_sigma_rad=math.radians(s), accel_psd_m2_s3=q)
+            scored.append((error_metrics(fl.run_tracker(f, pg, model)["est"], f)["rms_m"], s, q))
+        _, s, q = min(scored)
+        add("tracker settings tuned on this flight (the best of 16: AoA sigma 2-10 deg x accel 0.001-0.1)", "bound",
+            p=replace(params, aoa_sigma_rad=math.radians(s), accel_psd_m2_s3=q), note=f"aoa sigma {s:g} deg, accel {q:g}")
+    shift = 3
+    shifted = replace(f, aoa_deg=np.concatenate([f.aoa_deg[shift:], np.full(shift, f.aoa_deg[-1])]))
+    add(f"each AoA sample used {shift} rows earlier (an extra latency modelled perfectly)", "bound",
+        est=fl.run_tracker(shifted, params, model)["est"])
+    add("slow AoA error removed (true error, centred 1-s mean)", "oracle", corr=centred_mean(err_f, 10) - offset)
+    add("true AoA error removed (true angle, measured range)", "oracle", corr=err_f - offset)
+    return {"flight": f.name, "calibrated_from": other.name, "rows": rows}
+
+
+def fl_calibration_self(f: fl.Flight, params: TrackerParams):
+    """The calibration flight's own constant calibration (its own mocap), to run the tracker on it as a
+    follower would have; it never touches the judged flight."""
+    rows = np.zeros(len(f.t), dtype=bool)
+    rows[fl.FIRST_ROW : fl.LAST_ROW] = True
+    return ff.fit_flight_calibration(f, rows, ff.Candidate(0, 0, 1.0), params.average_n)
+
+
+def _fmt(m: dict) -> str:
+    return f"{m['rms_m']:.3f} / {m['worst_axis_m']:.3f}"
+
+
+def markdown(results: list[dict]) -> str:
+    names = [r["flight"] for r in results]
+    head = "| idea | kind | " + " | ".join(f"{n}: tracker RMS / worst axis, m | raw cal. | AoA err deg" for n in names) + " |"
+    lines = [head, "|" + "---|" * (2 + 3 * len(names))]
+    for k, row in enumerate(results[0]["rows"]):
+        cells = [row["name"], row["kind"]]
+        for r in results:
+            x = r["rows"][k]
+            cells += [_fmt(x["tracker"]), _fmt(x["raw_calibrated"]), f"{x['aoa_err_rms_deg']:.2f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sim.evaluate.replay_study", description=__doc__.splitlines()[0])
+    ap.add_argument("flight_a")
+    ap.add_argument("flight_b")
+    ap.add_argument("--json", action="store_true", help="the rows as JSON instead of a markdown table")
+    ap.add_argument("--quick", action="store_true", help="fewer rows (no tuning bound, one setting per idea)")
+    args = ap.parse_args(argv)
+    try:
+        a, b = fl.load_flight(Path(args.flight_a)), fl.load_flight(Path(args.flight_b))
+        results = [study(a, b, args.quick), study(b, a, args.quick)]
+    except (fl.FlightError, ValueError, OSError) as exc:
+        print(f"replay_study: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(results) if args.json else markdown(results))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
