@@ -25,6 +25,7 @@ EXPECTED_HZ: dict[str, float | None] = {
     "vehicle/setpoint": 10.0,
     "truth/vehicle": 100.0,
     "truth/target": 100.0,
+    "vehicle/sim_truth": 50.0,  # px4-gateway --sim-truth (PX4 SITL only), at the gateway state rate
     "follower/status": 10.0,
     "vehicle/event": None,
     "vehicle/command": None,
