@@ -129,6 +129,22 @@ def kinematic_heading(f: fl.Flight, window_rows: int, aoa_offset_rad: float = 0.
     return np.arctan2(r * yaw_rate + v_perp, r_dot + v_par)
 
 
+def radial_heading(f: fl.Flight, window_rows: int, aoa_offset_rad: float = 0.0, speed_window_rows: int = 300) -> np.ndarray:
+    """Online heading of the target relative to the line of sight (rad) from its RADIAL speed: cos(phi) = the
+    range rate plus the drone's radial velocity (causal mean over ``window_rows``), over the robot's speed taken
+    as the 90th percentile of that radial speed over the last ``speed_window_rows`` (at least 0.05 m/s); the
+    side from the lateral kinematics (range x yaw rate + the drone's lateral velocity); 0 while it stands."""
+    vx, vy = np.gradient(f.pos_est[:, 0]) * 10.0, np.gradient(f.pos_est[:, 1]) * 10.0
+    los = f.yaw + np.deg2rad(f.aoa_deg) + aoa_offset_rad
+    r = f.range - fl.DRIVER_RANGE_OFFSET_M
+    v_rad = causal_mean(np.gradient(r) * 10.0 + vx * np.cos(los) + vy * np.sin(los), window_rows)
+    speed = np.array([max(float(np.percentile(v_rad[max(0, i - speed_window_rows) : i + 1], 90)), 0.05) for i in range(len(r))])
+    yaw_rate = causal_mean(np.gradient(np.unwrap(f.yaw)) * 10.0, window_rows)
+    lateral = r * yaw_rate + causal_mean(-vx * np.sin(los) + vy * np.cos(los), window_rows)
+    phi = np.arccos(np.clip(v_rad / speed, -1.0, 1.0)) * np.sign(lateral)
+    return np.where(speed < 0.06, 0.0, phi)
+
+
 def relative_heading(heading_rad: np.ndarray, los_rad: np.ndarray) -> np.ndarray:
     """The robot's heading minus the line of sight drone -> robot, wrapped to (-pi, pi]."""
     return np.angle(np.exp(1j * (np.asarray(heading_rad) - np.asarray(los_rad))))
@@ -272,6 +288,8 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
                     note="table fitted on the other flight's own tracked path")
     cross_table("table, kinematic heading (yaw rate, PX4 velocity, range rate; 5 s)", "online",
                 kinematic_heading(f, 50, offset), kinematic_heading(other, 50, offset))
+    cross_table("table, heading from the radial speed (cos = radial / robot speed; 2 s)", "online",
+                radial_heading(f, 20, offset), radial_heading(other, 20, offset))
     for w in (21, 51):
         cross_table(f"table, MOCAP robot heading ({(w - 1) / 10:g}-s causal chord)", "oracle",
                     relative_heading(heading_from_track(f.target[:, :2], w), mocap_line_of_sight(f)),
