@@ -145,6 +145,30 @@ def radial_heading(f: fl.Flight, window_rows: int, aoa_offset_rad: float = 0.0, 
     return np.where(speed < 0.06, 0.0, phi)
 
 
+def online_features(f: fl.Flight, window_rows: int = 10) -> dict[str, np.ndarray]:
+    """Per-row online inputs the slow AoA error might follow (causal means over ``window_rows``): the yaw rate
+    (rad/s; the firmware's average delays the angle while the drone yaws), the body-frame horizontal
+    acceleration from PX4 positions (m/s^2; the tilt), the measured slant range (m), the drone's height (m)."""
+    yaw_rate = causal_mean(np.gradient(np.unwrap(f.yaw)) * 10.0, window_rows)
+    acc = np.gradient(np.gradient(f.pos_est[:, :2], axis=0), axis=0) * 100.0
+    c, s = np.cos(f.yaw), np.sin(f.yaw)
+    return {
+        "yaw_rate": yaw_rate,
+        "acc_fwd": causal_mean(c * acc[:, 0] + s * acc[:, 1], window_rows),
+        "acc_right": causal_mean(-s * acc[:, 0] + c * acc[:, 1], window_rows),
+        "range": f.range - fl.DRIVER_RANGE_OFFSET_M,
+        "height": -f.pos_est[:, 2],
+    }
+
+
+def linear_correction(feats_fit: dict, y_fit: np.ndarray, mask_fit: np.ndarray, feats_use: dict, keys: tuple[str, ...]) -> np.ndarray:
+    """Least squares y ~ 1 + features[keys] on the fit rows, evaluated on ``feats_use`` (the constant included)."""
+    X = np.column_stack([np.ones(int(mask_fit.sum()))] + [feats_fit[k][mask_fit] for k in keys])
+    coef = np.linalg.lstsq(X, y_fit[mask_fit], rcond=None)[0]
+    n = len(next(iter(feats_use.values())))
+    return np.column_stack([np.ones(n)] + [feats_use[k] for k in keys]) @ coef
+
+
 def relative_heading(heading_rad: np.ndarray, los_rad: np.ndarray) -> np.ndarray:
     """The robot's heading minus the line of sight drone -> robot, wrapped to (-pi, pi]."""
     return np.angle(np.exp(1j * (np.asarray(heading_rad) - np.asarray(los_rad))))
@@ -271,7 +295,13 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
         p = replace(params, aoa_bias_sigma_rad=math.radians(sig), aoa_bias_tau_s=tau, aoa_sigma_rad=math.radians(fast))
         add(f"Gauss-Markov AoA bias: sigma {sig:g} deg, tau {tau:g} s, fast part {fast:g} deg", "online", p=p)
 
-    # 2. the tag-orientation table (robot heading minus line of sight), with online headings
+    # 2. a linear model of the slow error in online inputs (fitted on the other flight, its constant included)
+    fo, fw = online_features(other), online_features(f)
+    for keys in (("yaw_rate",), ("yaw_rate", "acc_fwd", "acc_right", "range", "height")):
+        add("linear in " + ", ".join(keys) + " (1-s means), fitted on the other flight", "online",
+            corr=linear_correction(fo, err_o - offset, mo, fw, keys))
+
+    # 3. the tag-orientation table (robot heading minus line of sight), with online headings
     def cross_table(name, kind, x_f, x_o, note=""):
         c, v = bin_table(x_o, err_o - offset, mo)
         add(name, kind, corr=table_value(x_f, c, v, 0.0), note=note)
@@ -295,11 +325,11 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
                     relative_heading(heading_from_track(f.target[:, :2], w), mocap_line_of_sight(f)),
                     relative_heading(heading_from_track(other.target[:, :2], w), mocap_line_of_sight(other)))
 
-    # 3. the robot's true speed as a pseudo-measurement, with the bias state free to move
+    # 4. the robot's true speed as a pseudo-measurement, with the bias state free to move
     p = replace(params, aoa_bias_sigma_rad=math.radians(5.0), aoa_bias_tau_s=5.0, aoa_sigma_rad=math.radians(2.0))
     add("TRUE robot speed (0.03 m/s) + Gauss-Markov bias 5 deg / 5 s", "oracle", est=_run_speed_oracle(f, p, model, 0.03), p=p)
 
-    # 4. bounds
+    # 5. bounds
     if not quick:
         grid = [(s, q) for s in (2.0, 4.0, 6.0, 10.0) for q in (0.001, 0.005, 0.02, 0.1)]
         scored = []
