@@ -325,6 +325,10 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
                     relative_heading(heading_from_track(f.target[:, :2], w), mocap_line_of_sight(f)),
                     relative_heading(heading_from_track(other.target[:, :2], w), mocap_line_of_sight(other)))
 
+    centred = lambda g: np.concatenate([heading_from_track(g.target[:, :2], 21)[10:], np.full(10, np.nan)])  # noqa: E731
+    cross_table("table, MOCAP robot heading (centred 2-s chord: what its odometry would give)", "oracle",
+                relative_heading(centred(f), mocap_line_of_sight(f)), relative_heading(centred(other), mocap_line_of_sight(other)))
+
     # 4. the robot's true speed as a pseudo-measurement, with the bias state free to move
     p = replace(params, aoa_bias_sigma_rad=math.radians(5.0), aoa_bias_tau_s=5.0, aoa_sigma_rad=math.radians(2.0))
     add("TRUE robot speed (0.03 m/s) + Gauss-Markov bias 5 deg / 5 s", "oracle", est=_run_speed_oracle(f, p, model, 0.03), p=p)
@@ -345,7 +349,22 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
         est=fl.run_tracker(shifted, params, model)["est"])
     add("slow AoA error removed (true error, centred 1-s mean)", "oracle", corr=centred_mean(err_f, 10) - offset)
     add("true AoA error removed (true angle, measured range)", "oracle", corr=err_f - offset)
-    return {"flight": f.name, "calibrated_from": other.name, "rows": rows}
+    return {"flight": f.name, "calibrated_from": other.name, "rows": rows, "place_repeatability": place_repeatability(f, other)}
+
+
+def place_repeatability(f: fl.Flight, other: fl.Flight, radius_m: float = 0.3) -> dict:
+    """Does the slow AoA error repeat by place (lab multipath)? Each fresh row of ``f`` matched to the row of
+    ``other`` nearest in (drone x, y, robot x, y) (mocap, lab frame); over the matches within ``radius_m``: the
+    correlation of the two errors and the share of rows matched."""
+    ea, eb = aoa_error_rad(f), aoa_error_rad(other)
+    ma, mb = fresh_mask(f), fresh_mask(other)
+    xa = np.c_[f.pos_mocap[:, :2], f.target[:, :2]][ma]
+    xb = np.c_[other.pos_mocap[:, :2], other.target[:, :2]][mb]
+    d2 = ((xa[:, None, :] - xb[None, :, :]) ** 2).sum(-1)
+    j, near = d2.argmin(1), np.sqrt(d2.min(1)) < radius_m
+    if near.sum() < 20:
+        return {"matched_frac": float(near.mean()), "corr": None}
+    return {"matched_frac": float(near.mean()), "corr": float(np.corrcoef(ea[ma][near], eb[mb][j][near])[0, 1])}
 
 
 def fl_calibration_self(f: fl.Flight, params: TrackerParams):
@@ -386,7 +405,15 @@ def main(argv: list[str] | None = None) -> int:
     except (fl.FlightError, ValueError, OSError) as exc:
         print(f"replay_study: {exc}", file=sys.stderr)
         return 2
-    print(json.dumps(results) if args.json else markdown(results))
+    if args.json:
+        print(json.dumps(results))
+    else:
+        print(markdown(results))
+        for r in results:
+            pr = r["place_repeatability"]
+            corr = "-" if pr["corr"] is None else f"{pr['corr']:.2f}"
+            print(f"\n{r['flight']}: AoA error vs the other flight's at the nearest drone+robot place (within 0.3 m, "
+                  f"{pr['matched_frac']:.0%} of rows matched): correlation {corr}")
     return 0
 
 
