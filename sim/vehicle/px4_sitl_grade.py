@@ -32,8 +32,14 @@ PX4_SITL_VEHICLE: dict = {
     "gps_offset_ned_m": (0.0, 0.0, -0.03),
     "gps_offset_random_sign": False,
     # std (frame-independent, so the SIH-frame sessions count too): x 0.13 (px4-sih) / 0.11 / 0.12, y 0.20 /
-    # 0.17 / 0.15, z 0.33 (px4-sih) / 0.29 (run-1) / 0.26 / 0.33 m; correlation x, y 2.1-3.8 s, z 4.4-7.4 s
-    "gps_position_sigma_m": (0.12, 0.17, 0.30),
+    # 0.17 / 0.15, z 0.33 (px4-sih) / 0.29 (run-1) / 0.26 / 0.33 m; correlation x, y 2.1-3.8 s, z 4.4-7.4 s.
+    # z is an EFFECTIVE 0.39 m, not the estimate's 0.30: on real PX4 the true height wanders more than the
+    # estimate says (over the follows of run-5 / run-6: true height error 0.37 / 0.40 m RMS, estimate - truth
+    # 0.27 / 0.28, estimate - setpoint 0.12 / 0.14, and the last two anti-correlated, -0.84 / -0.88: the estimate
+    # sees about a third of a true excursion). The model has no such term (its vehicle holds its estimate, so
+    # the true height error is the estimate's error): the larger walk gives the true height error of the fit
+    # runs (0.39 m against 0.30 m at sigma 0.30, seeds 1-20), at the price of an estimate error 0.1 m too large
+    "gps_position_sigma_m": (0.115, 0.16, 0.39),
     "gps_walk_tau_s": 4.5,
     "gps_rate_tau_s": 1.0,
     # the velocity estimate's own error (beyond the walk's rate, about 0.1 m/s): vx 0.17 / 0.18 / 0.18, vy 0.29 /
@@ -42,10 +48,12 @@ PX4_SITL_VEHICLE: dict = {
     "gps_velocity_tau_s": 3.0,
     # the take-off stall: 7 of the 10 real take-offs known stalled (3 follows of shared/reference/px4-sitl-build.md:
     # 2; the data/px4-sih session: 0; data/px4-sitl run-1..6: 5, all but run-1), the true climb held below 1.5 m
-    # for 8.4-12.5 s (mean 10.6) with the estimate reading 1.6-1.8 m, 0.5-0.7 m above the truth (estimate frame)
+    # for 8.4-12.5 s (mean 10.6) with the estimate reading 1.6-1.8 m, 0.5-0.7 m above the truth (estimate frame).
+    # takeoff_stall_s is effective: 12 s gives the real stalled follows' start (14.4-23.2 s, mean 18.8 over the 7;
+    # the model's stalled take-offs began following 17.0 s in at 10 s, seeds 1-20)
     "takeoff_stall_prob": 0.7,
     "takeoff_stall_height_m": 1.2,
     "takeoff_stall_bias_m": 0.45,
     "takeoff_stall_climb_m_s": 0.03,
-    "takeoff_stall_s": 10.0,
+    "takeoff_stall_s": 12.0,
 }

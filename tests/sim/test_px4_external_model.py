@@ -45,7 +45,7 @@ def test_the_height_estimate_walks_as_on_real_px4_in_the_estimates_frame(stats):
     for r in runs:
         assert r["air"]["z_m"]["mean"] == pytest.approx(real_mean, abs=0.15)
     # in the air it wanders by about as much (std is frame-independent: 0.33 m in data/px4-sih, 0.26 / 0.33 in
-    # run-5 / run-6) and as slowly (4-7 s)
+    # run-5 / run-6; the model's effective 0.39 m walk, px4_sitl_grade.py, is within 40 %) and as slowly (4-7 s)
     assert 0.6 < _mean(runs, "air", "z_m", "std") / real["air"]["z_m"]["std"] < 1.4
     assert 0.6 < _mean(runs, "air", "z_m", "std") / float(np.mean([e["air"]["z_m"]["std"] for e in ef])) < 1.4
     assert 2.0 < _mean(runs, "air", "z_m", "tau_s") < 10.0
@@ -57,10 +57,19 @@ def test_the_horizontal_walk_and_the_velocity_error_match_the_session(stats):
     def horiz(get):
         return float(np.hypot(get("x"), get("y")))
 
-    # horizontal: the RMS (per-session offsets included) over both axes, within 40 %
-    real_pos = horiz(lambda a: real["air"][f"{a}_m"]["rms"])
+    # horizontal: the std over both axes, within 40 % (the session's mean is SIH's origin offset in its frame)
+    real_pos = horiz(lambda a: real["air"][f"{a}_m"]["std"])
     model_pos = horiz(lambda a: _mean(runs, "air", f"{a}_m", "rms"))
     assert 0.6 < model_pos / real_pos < 1.4, (model_pos, real_pos)
+    # ... and the RMS in the estimate's frame of the fit runs (data/px4-sitl run-5, run-6), within 40 %
+    from pathlib import Path
+
+    from sim.vehicle.px4_sitl import fit_export
+
+    data = Path(__file__).resolve().parents[2] / "data" / "px4-sitl"
+    ef = [fit_export(data / f"run-{n}", "estimate") for n in (5, 6)]
+    real_ef = float(np.mean([horiz(lambda a: e["air"][f"{a}_m"]["rms"]) for e in ef]))
+    assert 0.6 < model_pos / real_ef < 1.4, (model_pos, real_ef)
     real_vel = horiz(lambda a: real["air"][f"v{a}_m_s"]["std"])
     model_vel = horiz(lambda a: _mean(runs, "air", f"v{a}_m_s", "std"))
     assert 0.7 < model_vel / real_vel < 1.3, (model_vel, real_vel)
