@@ -42,6 +42,12 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     lead_s: Annotated[float, _m("uwbf: the stand-off point is taken from the target predicted this far ahead, s; null: 0", ge=0.0, le=2.0)] | None = None
     radial_ki: Annotated[float, _m("uwbf: integral gain on the range error along the line of sight, (m/s)/(m s); null: 0 (off)", ge=0.0, le=20.0)] | None = None
     behind_blend_m_s: Annotated[float, _m("uwbf: target speed at which the stand-off point is fully behind the target's velocity, m/s; 0: line of sight only; null: 4", ge=0.0, le=10.0)] | None = None
+    radial_release_m: Annotated[float, _m("uwbf: when the measured planar range is this much inside the following distance, the radial integral's pull toward the target is dropped (a target that stops), m; null or 0: never", ge=0.0, le=10.0)] | None = None
+    close_kp: Annotated[float, _m("uwbf: extra gain on the range error while the drone is inside the following distance (it backs off harder than it closes in), (m/s)/m; null or 0: none", ge=0.0, le=100.0)] | None = None
+    observe_max_climb_m_s: Annotated[float, _m("uwbf: during the take-off, UWB samples taken while the vehicle climbs (or sinks) faster than this are not fed to the tracker, m/s; null or 0: every sample", ge=0.0, le=10.0)] | None = None
+    radial_from_range: Annotated[float, _m("uwbf: weight of the measured planar range in the radial error (1: the measured range alone, 0: the tracker's range alone); null: 1", ge=0.0, le=1.0)] | None = None
+    close_from_m: Annotated[float, _m("uwbf: close_kp acts on the part of the range error beyond this much inside the following distance, m (the ripple stays out of it); null: 0", ge=0.0, le=10.0)] | None = None
+    ff_fade_m: Annotated[float, _m("uwbf: inside the following distance the feed-forward toward the target fades out over this distance, m (a target that stops: the drone stops sooner); null or 0: over the whole way to min_distance_m", ge=0.0, le=10.0)] | None = None
     behind_from_m_s: Annotated[float, _m("uwbf: the blend behind the target's velocity starts above this target speed, m/s; null: 0.3", ge=0.0, le=5.0)] | None = None
     # --- mounting of the UWB module -------------------------------------------------------------------------
     aoa_sign: Annotated[Literal[1, -1], _m("+1: module AoA is + clockwise like FRD yaw; -1: mounted upside down / mirrored")] = 1
@@ -52,6 +58,7 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     tracker_aoa_geometry: Annotated[Literal["array", "planar"], _m("how the AoA is formed: array = two-antenna baseline asin(cos(el) sin(az)) (real device); planar = horizontal azimuth atan2(dy, dx) - yaw (the paper's simulated sensor); null: array")] | None = None
     tracker_average_n: Annotated[int, _m("samples in the firmware's AoA moving average (PAVRG; 1: raw angles); null: 10 (the kit's default)", ge=1, le=64)] | None = None
     tracker_aoa_sigma_deg: Annotated[float, _m("std of the device's (averaged) AoA output the tracker assumes, deg; null: 6 (real device)", gt=0.0, le=45.0)] | None = None
+    tracker_range_sigma_m: Annotated[float, _m("std of the white range noise the tracker assumes, m; null: 0.03", gt=0.0, le=5.0)] | None = None
     tracker_accel_psd_m2_s3: Annotated[float, _m("white-acceleration spectral density of the target motion model, m^2/s^3; null: 0.1", gt=0.0, le=100.0)] | None = None
     tracker_imm_high_factor: Annotated[float, _m("tracker IMM: the manoeuvre mode's acceleration-noise multiple of the constant-velocity mode; null: the controller's default (30)", ge=1.0, le=1000.0)] | None = None
     tracker_imm_p_enter: Annotated[float, _m("tracker IMM: per-sample probability of entering the manoeuvre mode; null: default (0.002)", gt=0.0, lt=1.0)] | None = None

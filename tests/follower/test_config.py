@@ -38,6 +38,13 @@ def test_overrides_convert_and_validate():
         ({"nonsense_m": 1.0}, "nonsense_m"),
         ({"flight_height_m": 50.0}, "flight_height_m"),  # above the ceiling
         ({"land_after_s": 0.2}, "land_after_s"),  # shorter than hover_after_s
+        ({"close_kp": -1.0}, "close_kp"),  # the uwbf law's stop-braking and take-off settings (issue 16)
+        ({"close_from_m": "far"}, "close_from_m"),
+        ({"radial_release_m": -0.1}, "radial_release_m"),
+        ({"ff_fade_m": -0.1}, "ff_fade_m"),
+        ({"radial_from_range": 1.5}, "radial_from_range"),
+        ({"observe_max_climb_m_s": -0.1}, "observe_max_climb_m_s"),
+        ({"tracker_range_sigma_m": 0.0}, "tracker_range_sigma_m"),
     ],
 )
 def test_bad_overrides_name_the_field(overrides, field):
@@ -67,3 +74,15 @@ def test_controller_registry():
     assert CONTROLLERS["uwbf"] == "services.follower.controllers.uwbf:UwbfController"
     with pytest.raises(ValueError, match="unknown controller 'pid'"):
         make_controller("pid", load_preset("paper-sim"))
+
+
+def test_the_uwbf_law_and_tracker_settings_reach_the_controller():
+    c = load_preset("uwbf-sim").with_overrides(
+        {"close_kp": "4", "close_from_m": 0.02, "radial_release_m": 0.05, "ff_fade_m": 0.1, "radial_from_range": 0.5,
+         "observe_max_climb_m_s": 0.2, "tracker_range_sigma_m": 0.015}
+    )
+    ctrl = make_controller("uwbf", c)
+    p = ctrl.params
+    assert (p.close_kp, p.close_from_m, p.radial_release_m, p.ff_fade_m, p.radial_from_range, p.observe_max_climb_m_s) == (4.0, 0.02, 0.05, 0.1, 0.5, 0.2)
+    assert ctrl.tracker.params.range_sigma_m == 0.015
+    assert make_controller("uwbf", load_preset("uwbf-sim")).tracker.params.range_sigma_m == 0.03  # null: the tracker's

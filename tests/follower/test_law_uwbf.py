@@ -203,3 +203,70 @@ def test_slow_target_pulls_the_drone_behind_it_when_the_blend_starts_low():
     behind = lateral_command(behind_from_m_s=0.05, behind_blend_m_s=0.2)
     assert behind > line_of_sight + 0.3
     assert behind > 0.3
+
+
+def _stop_dip(ctrl, tau_s=0.4, speed=0.2, stop_t=20.0, steps=300):
+    """The target drives north at ``speed`` and stops dead at ``stop_t``; the vehicle takes a velocity command
+    with a first-order lag ``tau_s`` (PX4 is slow to take a velocity change) and delivers 70 % of it (its
+    velocity deficit). Returns the smallest planar range after the stop, m (the wanted range is 1.5 m)."""
+    d, v, after = np.zeros(2), np.zeros(2), []
+    for k in range(steps):
+        t = 0.1 * k
+        tgt = (1.5 + speed * min(t, stop_t), 0.0)
+        cmd = ctrl.on_measurement(meas(t, tgt, tuple(d), 0.0, k), state(*d, vx=v[0], vy=v[1], t=t), t)
+        if cmd is not None:
+            v = v + (0.7 * np.array([cmd.vx_m_s, cmd.vy_m_s]) - v) * (0.1 / tau_s)
+        d = d + 0.1 * v
+        if t >= stop_t:
+            after.append(math.hypot(tgt[0] - d[0], tgt[1] - d[1]))
+    return min(after)
+
+
+def test_a_target_that_stops_is_met_by_braking_sooner():
+    """uwbf-real's close_kp and radial_release_m: inside the following distance the drone backs off harder, and
+    the radial integral's pull toward the target (PX4's deficit on a moving target) is dropped; each keeps more
+    distance after a dead stop, and neither moves the drone off the wanted range on a target that keeps going."""
+    base = dict(ki=0.0, radial_ki=1.0)
+    plain = _stop_dip(make_controller("uwbf", cfg(**base)))
+    assert plain < 1.5 - 0.1  # the vehicle's lag carries it well inside the wanted range
+    for extra in ({"close_kp": 5.0}, {"radial_release_m": 0.06}):
+        assert _stop_dip(make_controller("uwbf", cfg(**base, **extra))) > plain + 0.04, extra
+    both = dict(base, close_kp=5.0, ff_fade_m=0.1, radial_release_m=0.06)
+    assert _stop_dip(make_controller("uwbf", cfg(**both))) > plain + 0.06
+    assert abs(_follow_a_slow_vehicle(make_controller("uwbf", cfg(**both)))) < 0.05
+
+
+def test_feed_forward_toward_the_target_is_gone_ff_fade_m_inside_the_following_distance():
+    """The target drives away at 1 m/s with the drone 0.1 m inside the wanted 1.5 m: by default the feed-forward
+    fades over the whole way to min_distance_m (a little is gone); with ff_fade_m 0.1 all of it is gone."""
+
+    def forward_command(**kw):
+        c = make_controller("uwbf", cfg(kp=0.0, kd=0.0, ki=0.0, **kw))
+        cmd = None
+        for k in range(40):
+            t = 0.1 * k
+            drone = (1.0 * t, 0.0)
+            cmd = c.on_measurement(meas(t, (1.4 + 1.0 * t, 0.0), drone, 0.0, k), state(*drone, vx=1.0, t=t), t)
+        return cmd.vx_m_s
+
+    default, faded = forward_command(), forward_command(ff_fade_m=0.1)
+    assert 0.7 < default < 1.0 and abs(faded) < 0.1
+
+
+def test_the_new_law_constants_default_to_off():
+    p = make_controller("uwbf", cfg()).params
+    assert (p.close_kp, p.ff_fade_m, p.radial_release_m, p.observe_max_climb_m_s) == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_samples_taken_in_a_fast_climb_are_not_observed():
+    """observe_max_climb_m_s: during the take-off a sample taken while the vehicle climbs faster than that does
+    not reach the tracker; a level (or slow) one does; 0 (the default) observes every sample."""
+    def observed(limit, vz):
+        c = make_controller("uwbf", cfg(observe_max_climb_m_s=limit))
+        s = VehicleState(stamp=0.0, x_m=0.0, y_m=0.0, z_m=-1.0, vx_m_s=0.0, vy_m_s=0.0, vz_m_s=vz, yaw_rad=0.0, armed=True)
+        for k in range(5):
+            c.observe(meas(0.1 * k, (3.0, 0.0), (0.0, 0.0), 0.0, k), s, 0.1 * k)
+        return c.tracker.updates_since_init
+
+    assert observed(0.1, -0.5) == 0 and observed(0.1, 0.5) == 0  # climbing or sinking fast
+    assert observed(0.1, -0.05) == 5 and observed(0.0, -0.5) == 5

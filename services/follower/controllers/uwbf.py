@@ -21,6 +21,11 @@ Each UWB sample updates the tracker (services.follower.tracker) with the vehicle
                    to ``radial_integral_limit_m_s``, never reset: the line of sight does not turn with the
                    target's path) make up PX4's velocity deficit (the SIH-calibrated vehicle reaches ~70 % of a
                    commanded speed before its slow integral: shared/reference/px4-sih-response.md);
+* a target that stops (issue 16, all off by default; uwbf-real sets them): inside the following distance the
+                   radial error gets an extra gain ``close_kp`` beyond ``close_from_m``, the feed-forward toward the
+                   target is gone ``ff_fade_m`` inside it, and the radial integral's pull toward the target is
+                   dropped once the measured range is ``radial_release_m`` inside it (PX4 takes ~0.6 s to stop the
+                   vehicle: whatever still pushes toward a stopped target deepens the dip);
 * yaw              toward the target (bearing of the tracked target from the drone), 3 deg dead band;
 * limits           |v| <= max_speed_m_s, |dv/dt| <= max_accel_m_s2 (5 m/s^2 by default, braking 3x harder), no approach inside
                    min_distance_m (the core applies its own limits on top).
@@ -95,6 +100,11 @@ class UwbfParams:
     turn_reset_speed_m_s: float = 0.3  # the integral is reset when a target faster than this reverses (> 90 deg)
     range_max_age_s: float = 0.5  # the measured planar range steers the radial error for this long after its stamp, s
     yaw_min_distance_m: float = 0.2  # closer to the tracked target than this the heading is kept, m
+    radial_release_m: float = 0.0  # closer than D - this (measured range): the radial integral's pull toward the target is dropped, m (0: never)
+    close_kp: float = 0.0  # extra gain on the radial error while the drone is inside the following distance, (m/s)/m (0: none)
+    close_from_m: float = 0.0  # ... on the part of that error beyond this, m (the range's ripple stays out of it)
+    observe_max_climb_m_s: float = 0.0  # during the take-off a sample taken while the vehicle climbs faster than this is not fed to the tracker, m/s (0: every sample)
+    ff_fade_m: float = 0.0  # inside the following distance the feed-forward toward the target is gone this much closer, m (0: at min_distance_m)
 
     @classmethod
     def from_config(cls, config: FollowerConfig) -> UwbfParams:
@@ -144,7 +154,15 @@ class UwbfController:
 
     def observe(self, m: MountedMeasurement, vehicle: VehicleState, now: float) -> None:
         """During the take-off: the tracker runs on the sample (the law's memory stays untouched), so the target
-        estimate has settled when following starts instead of resting on a handful of samples then."""
+        estimate has settled when following starts instead of resting on a handful of samples then.
+
+        With ``observe_max_climb_m_s`` set, a sample taken while the vehicle climbs faster than that is left out:
+        in the climb the tag's elevation seen from the antenna sweeps through the firmware's 1-s angle average
+        and PX4 tilts the vehicle, so those angles carry a transient bias (paper-real: +4 deg against a true
+        -1.5 deg) that the estimate would still hold when following starts."""
+        limit = self.params.observe_max_climb_m_s
+        if limit > 0.0 and abs(vehicle.vz_m_s) > limit:
+            return
         self._update_tracker(m, vehicle)
 
     def _update_tracker(self, m: MountedMeasurement, vehicle: VehicleState) -> None:
@@ -181,10 +199,19 @@ class UwbfController:
             self._integral.reset()
         v_ff = self._feed_forward(v_t, speed_t, cov, dt, e, u, dist)
         v_pd = p.kp * e + p.kd * (v_ff - v_d)
+        if p.close_kp > 0 and dist > _LOS_MIN_M:
+            # inside the following distance the drone backs off harder than it closes in: a target that stops
+            # (or turns back) is met by braking sooner, PX4 being slow to take a velocity change
+            v_pd = v_pd + p.close_kp * max(float(e @ u) - p.close_from_m, 0.0) * u
         # integral of the range error along the line of sight: a steady stand-off bias (the vehicle's velocity
         # deficit on curves) in the one direction that does not turn with the target
         if self._radial is not None and dt > 0 and dist > _LOS_MIN_M:
-            self._radial.add(float(e @ u), dt)
+            e_radial = float(e @ u)
+            # well inside the following distance (the target stopped or turned back): the deficit the integral
+            # made up for a target driving away is gone, and its pull toward the target would only deepen the dip
+            if 0.0 < p.radial_release_m < e_radial and self._radial.output() < 0.0:
+                self._radial.reset()
+            self._radial.add(e_radial, dt)
             v_pd = v_pd + self._radial.output() * u
         v = v_ff + v_pd + self._integral.output()
         saturated = float(np.hypot(v[0], v[1])) > p.max_speed_m_s
@@ -231,11 +258,14 @@ class UwbfController:
         if self._ff_filter is not None:  # the estimate's velocity is its noisiest part
             v_ff = self._ff_filter.step(v_ff, dt)
         dist_used = p.following_distance_m - float(e @ u) if dist > _LOS_MIN_M else dist
-        if dist_used < p.following_distance_m and p.following_distance_m > p.min_distance_m:
+        fade_m = p.following_distance_m - p.min_distance_m
+        if p.ff_fade_m > 0:
+            fade_m = min(fade_m, p.ff_fade_m)
+        if dist_used < p.following_distance_m and fade_m > 0:
             toward = -u
             a_t = float(v_ff @ toward)
             if a_t > 0:
-                f = min(1.0, (p.following_distance_m - dist_used) / (p.following_distance_m - p.min_distance_m))
+                f = min(1.0, (p.following_distance_m - dist_used) / fade_m)
                 v_ff = v_ff - f * a_t * toward
         return v_ff
 
