@@ -158,4 +158,8 @@ def load_preset(name_or_path: str) -> FollowerConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"follower config {origin} is not valid TOML: {exc}") from None
     data.setdefault("name", path.stem)
+    cal = data.get("calibration_file")
+    if isinstance(cal, str) and not Path(cal).is_absolute() and (path.parent / cal).is_file():
+        # a calibration named relative to its preset travels with it (installed package, any working directory)
+        data["calibration_file"] = str(path.parent / cal)
     return _convert(data, origin)
