@@ -40,6 +40,10 @@ PX4_SITL_VEHICLE: dict = {
     # the true height error is the estimate's error): the larger walk gives the true height error of the fit
     # runs (0.39 m against 0.30 m at sigma 0.30, seeds 1-20), at the price of an estimate error 0.1 m too large
     "gps_position_sigma_m": (0.115, 0.16, 0.39),
+    # the heading estimate (frame-independent): estimate - truth in the air 4.5 / 5.8 / 3.9 / 4.7 / 2.9 / 2.7 deg RMS
+    # (run-1..6), 4.2 deg over the six, correlated over 4-18 s; the gps grade's 6.2 deg (a 12 s hover) was too much
+    # for these follows: at 1.5 m it turns the relative position by 0.16 m instead of 0.11 m
+    "gps_yaw_sigma_rad": 0.0733,
     "gps_walk_tau_s": 4.5,
     "gps_rate_tau_s": 1.0,
     # the velocity estimate's own error (beyond the walk's rate, about 0.1 m/s): vx 0.17 / 0.18 / 0.18, vy 0.29 /
