@@ -104,6 +104,14 @@ class TrackerParams:
     # part cannot tell. aoa_sigma_rad stays the fast part's std.
     aoa_bias_sigma_rad: float = 0.0
     aoa_bias_tau_s: float = 2.0
+    # opt-in (gain 0: off, the follower's set): a correction of the angle by its own recent jitter. The RMS
+    # difference J of consecutive received angles over the last ``aoa_jitter_window`` samples (rad) tracks the
+    # slow AoA error on the real flights (the averaged angle reads low while it jitters: multipath): the angle
+    # used is aoa + aoa_jitter_offset_rad + aoa_jitter_gain * J, after the calibration (fitted on a calibration
+    # flight: sim/evaluate/flight_fit.fit_jitter_model)
+    aoa_jitter_gain: float = 0.0
+    aoa_jitter_offset_rad: float = 0.0
+    aoa_jitter_window: int = 20
 
     def validate(self) -> None:
         checks = {
@@ -121,6 +129,9 @@ class TrackerParams:
             "height_sigma_m": self.height_sigma_m >= 0,
             "aoa_bias_sigma_rad": self.aoa_bias_sigma_rad >= 0,
             "aoa_bias_tau_s": self.aoa_bias_tau_s > 0,
+            "aoa_jitter_gain": math.isfinite(self.aoa_jitter_gain),
+            "aoa_jitter_offset_rad": math.isfinite(self.aoa_jitter_offset_rad),
+            "aoa_jitter_window": self.aoa_jitter_window >= 2,
         }
         for name, ok in checks.items():
             if not ok:
@@ -133,8 +144,9 @@ FOLLOWER_PARAMS = TrackerParams()
 
 def params_from_config(config: Any) -> TrackerParams:
     """The follower's tracker settings for a FollowerConfig: FOLLOWER_PARAMS < the config's ``tracker_*`` fields
-    (the sensor: angle geometry, moving average, angle sigma in deg, motion-model noise, IMM, height sigma); the
-    tag and antenna heights always from the config (ground at the take-off point)."""
+    (the sensor: angle geometry, moving average, angle sigma in deg, motion-model noise, IMM, height sigma; the AoA
+    jitter correction's gain, window and offset in deg when the config has them); the tag and antenna heights
+    always from the config (ground at the take-off point)."""
     over = {}
     for f in fields(TrackerParams):
         v = getattr(config, "tracker_" + f.name, None)
@@ -142,6 +154,8 @@ def params_from_config(config: Any) -> TrackerParams:
             over[f.name] = v
     if getattr(config, "tracker_aoa_sigma_deg", None) is not None:
         over["aoa_sigma_rad"] = math.radians(float(config.tracker_aoa_sigma_deg))
+    if getattr(config, "tracker_aoa_jitter_offset_deg", None) is not None:
+        over["aoa_jitter_offset_rad"] = math.radians(float(config.tracker_aoa_jitter_offset_deg))
     p = replace(FOLLOWER_PARAMS, **over)
     return replace(p, tag_height_m=config.tag_height_m, antenna_height_m=config.antenna_height_m, ground_z_m=0.0)
 
@@ -162,6 +176,23 @@ REPLAY_TUNED_PARAMS = replace(
     imm_p_enter=0.02,
     imm_p_leave=0.2,
 )
+
+
+class AoaJitter:
+    """The RMS difference of consecutive received angles over the last ``window`` samples (rad): the angle's own
+    jitter, a signal-quality figure of the device's output (TrackerParams.aoa_jitter_*). Pure, no clock."""
+
+    def __init__(self, window: int) -> None:
+        self._sq: deque[float] = deque(maxlen=window)
+        self._last: float | None = None
+
+    def push(self, aoa_rad: float) -> float:
+        """Takes the next received angle; returns the jitter so far (0 until there are two)."""
+        if self._last is not None:
+            d = aoa_rad - self._last
+            self._sq.append(d * d)
+        self._last = aoa_rad
+        return math.sqrt(math.fsum(self._sq) / len(self._sq)) if self._sq else 0.0
 
 
 @dataclass
@@ -374,6 +405,8 @@ class TargetTracker:
         self._perm_w = np.array(perm_w)
         self._perm_p = np.array(perm_p)
         self._planar = self.params.aoa_geometry == "planar"
+        self._jitter = AoaJitter(self.params.aoa_jitter_window) if self.params.aoa_jitter_gain != 0.0 else None
+        self.aoa_jitter_rad: float | None = None  # the last jitter figure (rad), None when the correction is off
 
     # -- geometry ----------------------------------------------------------------------------------
     @property
@@ -704,8 +737,12 @@ class TargetTracker:
         if not _input_ok(t, range_m, aoa_rad, drone_pos_ned, yaw_rad, roll_rad, pitch_rad):
             self.stats.bad_input += 1
             return UpdateResult("bad")
+        jitter = self._jitter.push(aoa_rad) if self._jitter is not None and aoa_rad is not None else None
         if self.calibration is not None and range_m is not None:
             range_m, aoa_rad = self.calibration.correct(range_m, aoa_rad)
+        if jitter is not None and aoa_rad is not None:
+            self.aoa_jitter_rad = jitter
+            aoa_rad += self.params.aoa_jitter_offset_rad + self.params.aoa_jitter_gain * jitter
         aoa_rad, cone_extra = self._cone_policy(aoa_rad)
         frame = self.make_frame(drone_pos_ned, yaw_rad, roll_rad, pitch_rad)
         if range_m is None:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from services.follower.tracker import REPLAY_TUNED_PARAMS, TrackerParams
+from services.follower.tracker import REPLAY_TUNED_PARAMS, AoaJitter, TrackerParams
 from services.geometry import wrap_pi_array
 from sim.evaluate import flight as fl
 
@@ -150,6 +150,7 @@ class Candidate:
     ridge: float = 1.0
     aoa_sigma_deg: float = 6.0
     accel_psd_m2_s3: float = 0.02
+    jitter: bool = False  # the tracker's AoA jitter correction, fitted on the same rows as the bias model
 
     def params(self, base: TrackerParams) -> TrackerParams:
         return replace(base, aoa_sigma_rad=math.radians(self.aoa_sigma_deg), accel_psd_m2_s3=self.accel_psd_m2_s3)
@@ -163,6 +164,52 @@ CANDIDATES: tuple[Candidate, ...] = tuple(
     for sig in (4.0, 6.0)
     for psd in (0.005, 0.02)
 )
+# ... and each of them with the AoA jitter correction (issue 16: the one online input found to follow the slow
+# AoA error on both flights), so that the cross-validation inside the calibration flight decides whether it helps.
+CANDIDATES_WITH_JITTER: tuple[Candidate, ...] = CANDIDATES + tuple(replace(c, jitter=True) for c in CANDIDATES)
+
+
+def jitter_series(f, window: int = REPLAY_TUNED_PARAMS.aoa_jitter_window, start_row: int = fl.FIRST_ROW) -> np.ndarray:
+    """The tracker's AoA jitter figure (rad) at each row, as the tracker computes it online from the fresh
+    samples from ``start_row`` on (a stale row repeats the last value; NaN before ``start_row``)."""
+    stale = fl.stale_rows(f)
+    out = np.full(len(f.t), np.nan)
+    jit = AoaJitter(window)
+    j = 0.0
+    for i in range(start_row, len(f.t)):
+        if not stale[i] and math.isfinite(float(f.aoa_deg[i])):
+            j = jit.push(math.radians(float(f.aoa_deg[i])))
+        out[i] = j
+    return out
+
+
+def fit_jitter_model(f, rows: np.ndarray, model: AoaBiasModel, window: int = REPLAY_TUNED_PARAMS.aoa_jitter_window,
+                     average_n: int = 10) -> tuple[float, float]:
+    """(gain, offset rad) of the AoA jitter correction on calibration flight ``f``'s fresh rows ``rows`` (bool
+    mask): least squares of what is left of the true - measured angle after ``model``'s correction against the
+    jitter figure. Raises ValueError with fewer than 20 usable rows."""
+    g = fl.setup_geometry(f)
+    _, avg = fl.true_measurements(f, g, average_n)
+    m = np.asarray(rows, dtype=bool) & ~fl.stale_rows(f)
+    jit = jitter_series(f, window)
+    ma = np.deg2rad(f.aoa_deg)
+    mr = f.range - fl.DRIVER_RANGE_OFFSET_M
+    left = wrap_pi_array(avg - ma) - model.aoa_correction_rad(mr, ma)
+    m &= np.isfinite(left) & np.isfinite(jit) & (np.abs(ma) <= model.aoa_valid_rad)
+    if m.sum() < 20:
+        raise ValueError(f"only {int(m.sum())} usable rows (need 20) to fit the AoA jitter correction")
+    X = np.column_stack([np.ones(int(m.sum())), jit[m]])
+    offset, gain = np.linalg.lstsq(X, left[m], rcond=None)[0]
+    return float(gain), float(offset)
+
+
+def candidate_params(f, rows: np.ndarray, c: Candidate, base: TrackerParams, model: AoaBiasModel) -> TrackerParams:
+    """The tracker settings of candidate ``c``, its jitter correction (if any) fitted on the same rows."""
+    p = c.params(base)
+    if c.jitter:
+        gain, offset = fit_jitter_model(f, rows, model, p.aoa_jitter_window, p.average_n)
+        p = replace(p, aoa_jitter_gain=gain, aoa_jitter_offset_rad=offset)
+    return p
 
 
 def fit_flight_calibration(f, rows: np.ndarray, c: Candidate, average_n: int = 10) -> AoaBiasModel:
@@ -184,16 +231,16 @@ def block_folds(first_row: int, last_row: int, n_rows: int, folds: int = 2) -> l
     return out
 
 
-def cross_validate(f, candidates=CANDIDATES, base: TrackerParams | None = None, folds: int = 2) -> list[tuple[Candidate, float]]:
+def cross_validate(f, candidates=CANDIDATES_WITH_JITTER, base: TrackerParams | None = None, folds: int = 2) -> list[tuple[Candidate, float]]:
     """Scores each candidate INSIDE calibration flight ``f``: fit on the other blocks, replay the tracker on
     the held-out block (started fresh there), pooled 2-D RMS of the lab-frame target error (m). Sorted, best first."""
     base = REPLAY_TUNED_PARAMS if base is None else base
     scores = []
     for c in candidates:
         sq = []
-        p = c.params(base)
         for fit_rows, ev in block_folds(fl.FIRST_ROW, fl.LAST_ROW, len(f.t), folds):
-            cal = fit_flight_calibration(f, fit_rows, c, p.average_n)
+            cal = fit_flight_calibration(f, fit_rows, c, base.average_n)
+            p = candidate_params(f, fit_rows, c, base, cal)
             est = fl.run_tracker(f, p, cal, rows=ev)["est"]
             e = (est - f.target[:, :2])[ev]
             e = e[np.all(np.isfinite(e), axis=1)]
@@ -213,7 +260,7 @@ def check_other_flight(reported, calibration) -> None:
         raise ValueError(f"calibration flight {calibration.name} is the reported flight {reported.name}: it must be another flight")
 
 
-def select_flight_calibration(calibration_flight, candidates=CANDIDATES, base: TrackerParams | None = None):
+def select_flight_calibration(calibration_flight, candidates=CANDIDATES_WITH_JITTER, base: TrackerParams | None = None):
     """Chooses a candidate by cross-validation inside ``calibration_flight`` and refits it on that whole flight.
 
     Returns (AoaBiasModel, TrackerParams, Candidate, cv scores). Nothing here sees the reported flight.
@@ -221,7 +268,7 @@ def select_flight_calibration(calibration_flight, candidates=CANDIDATES, base: T
     base = REPLAY_TUNED_PARAMS if base is None else base
     scores = cross_validate(calibration_flight, candidates, base)
     best = scores[0][0]
-    p = best.params(base)
     rows = np.zeros(len(calibration_flight.t), dtype=bool)
     rows[fl.FIRST_ROW : fl.LAST_ROW] = True
-    return fit_flight_calibration(calibration_flight, rows, best, p.average_n), p, best, scores
+    model = fit_flight_calibration(calibration_flight, rows, best, base.average_n)
+    return model, candidate_params(calibration_flight, rows, best, base, model), best, scores

@@ -9,8 +9,9 @@ exactly as the paper's plotting script did.
 
 Calibration of the reported flight comes from the characterization data (CH5 static placements) or from
 the OTHER flight (its measured-vs-mocap AoA and range), never from the flight itself. With the other flight,
-the form of the AoA bias model and the tracker's AoA sigma / process noise are chosen by time-blocked
-cross-validation INSIDE the other flight (sim/evaluate/flight_fit.py), then refitted on all of it.
+the form of the AoA bias model, the tracker's AoA sigma / process noise and whether to correct the angle by its
+own jitter (TrackerParams.aoa_jitter_*; the calibrated raw method then gets the same correction) are chosen by
+time-blocked cross-validation INSIDE the other flight (sim/evaluate/flight_fit.py), then refitted on all of it.
 """
 
 from __future__ import annotations
@@ -51,14 +52,20 @@ def paper_raw_estimate(f: Flight, antenna_offset_m: float = PAPER_ANTENNA_OFFSET
     return np.c_[rho * np.cos(th), rho * np.sin(th)] + f.pos_est[:, :2] + f.pos_mocap[FIRST_ROW, :2]
 
 
-def paper_raw_calibrated_estimate(f: Flight, calibration, antenna_height_m: float = PAPER_ANTENNA_OFFSET_M) -> np.ndarray:
+def paper_raw_calibrated_estimate(f: Flight, calibration, antenna_height_m: float = PAPER_ANTENNA_OFFSET_M,
+                                  params: TrackerParams | None = None) -> np.ndarray:
     """The paper's raw method with the tracker's calibration constants: each fresh sample's range (the driver's
     +0.10 m removed) and AoA go through ``calibration.correct`` (the range bias, the AoA offset), and the slant
     range is projected with the same set-up heights the tracker uses (tag, take-off ground, antenna; PX4's
     height estimate). Lab frame x, y (n, 2); NaN where undefined or the calibration drops the angle.
-    ``calibration`` None: only the driver's offset removed and the tracker's geometry (no table)."""
+    ``calibration`` None: only the driver's offset removed and the tracker's geometry (no table). ``params`` with
+    an AoA jitter correction (aoa_jitter_gain != 0): the raw method gets the same correction, computed the same
+    way from the fresh samples from row 15 on, so the filter is not credited with it either."""
     g = setup_geometry(f, antenna_height_m)
     n = len(f.t)
+    jit = None
+    if params is not None and params.aoa_jitter_gain != 0.0:
+        jit = flight_fit.jitter_series(f, params.aoa_jitter_window)
     out = np.full((n, 2), np.nan)
     tag_z = g.ground_below_takeoff_m - g.tag_height_m
     for i in range(n):
@@ -70,6 +77,8 @@ def paper_raw_calibrated_estimate(f: Flight, calibration, antenna_height_m: floa
             r, a = calibration.correct(r, a)
         if a is None:
             continue
+        if jit is not None and math.isfinite(jit[i]):
+            a += params.aoa_jitter_offset_rad + params.aoa_jitter_gain * float(jit[i])
         dz = tag_z - (float(f.pos_est[i, 2]) - g.antenna_height_m)
         rho = math.sqrt(max(r * r - dz * dz, 0.0))
         th = a + float(f.yaw[i])
@@ -155,7 +164,7 @@ def replay(flight_dir: str | Path, calibration=None, params: TrackerParams = REP
     the filter adds."""
     f = load_flight(flight_dir)
     raw = paper_raw_estimate(f)
-    raw_cal = paper_raw_calibrated_estimate(f, calibration, params.antenna_height_m)
+    raw_cal = paper_raw_calibrated_estimate(f, calibration, params.antenna_height_m, params)
     res = run_tracker(f, params, calibration)
     return {
         "flight": f.name,
@@ -310,7 +319,10 @@ def write_report(results: dict, out: Path, figures: list[Path]) -> Path:
         lines += [
             f"Other-flight calibration chosen by cross-validation inside {sel['fitted_on']} only: AoA bias degree "
             f"{sel['aoa_degree']} in angle, {sel['range_degree']} in range; tracker AoA sigma {sel['aoa_sigma_deg']} deg, "
-            f"accel psd {sel['accel_psd_m2_s3']} m^2/s^3 (held-out 2-D RMS there {sel['cv_rms_m']:.3f} m).",
+            f"accel psd {sel['accel_psd_m2_s3']} m^2/s^3; AoA jitter correction "
+            + (f"gain {sel['aoa_jitter_gain']:.2f}, offset {math.degrees(sel['aoa_jitter_offset_rad']):.2f} deg (the calibrated raw "
+               "method gets the same)" if sel.get("aoa_jitter") else "off")
+            + f" (held-out 2-D RMS there {sel['cv_rms_m']:.3f} m).",
             "",
         ]
     for p in figures:
@@ -385,6 +397,9 @@ def main(argv: list[str] | None = None) -> int:
                 "cv_rms_m": scores[0][1],
                 "aoa_coef_rad": list(model.coef_rad),
                 "range_bias_m": model.range_bias_m,
+                "aoa_jitter": best.jitter,
+                "aoa_jitter_gain": p.aoa_jitter_gain,
+                "aoa_jitter_offset_rad": p.aoa_jitter_offset_rad,
             }
             return model, p
 

@@ -1,5 +1,6 @@
-"""The tracker's opt-in Gauss-Markov AoA bias state (TrackerParams.aoa_bias_sigma_rad > 0): off by default, its
-variance bounded, and observable (and estimated) when the drone's motion makes the range geometry informative."""
+"""The tracker's opt-in AoA error models: the Gauss-Markov bias state (TrackerParams.aoa_bias_sigma_rad > 0): off by
+default, its variance bounded, and observable (and estimated) when the drone's motion makes the range geometry
+informative; the correction by the angle's own jitter (aoa_jitter_gain != 0): off by default, what it computes and adds."""
 
 from __future__ import annotations
 
@@ -7,8 +8,9 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
-from services.follower.tracker import FOLLOWER_PARAMS, REPLAY_TUNED_PARAMS, TargetTracker, TrackerParams
+from services.follower.tracker import FOLLOWER_PARAMS, REPLAY_TUNED_PARAMS, AoaJitter, TargetTracker, TrackerParams
 
 
 def array_reading(target, antenna, yaw):
@@ -60,3 +62,55 @@ def test_a_constant_bias_is_estimated_when_the_drone_moves_across_the_line_of_si
     assert e_off > 0.3  # the bias turns the estimate about the drone: ~ 3 m x 8 deg
     assert e_on < 0.1
     assert abs(tr.x[tr._ib] - bias) < math.radians(1.5)
+
+
+# ---------------------------------------------------------------------------------------------- AoA jitter correction
+def test_aoa_jitter_is_the_rms_difference_of_consecutive_angles_over_its_window():
+    j = AoaJitter(3)
+    assert j.push(0.0) == 0.0  # one angle: no difference yet
+    assert j.push(0.1) == pytest.approx(0.1)
+    assert j.push(0.1) == pytest.approx(math.sqrt(0.01 / 2))
+    j.push(0.1)
+    assert j.push(0.1) == 0.0  # the 0.1 step has left the 3-difference window
+
+
+def test_jitter_correction_is_off_by_default_and_shifts_the_angle_by_offset_plus_gain_times_jitter():
+    for p in (TrackerParams(), FOLLOWER_PARAMS, REPLAY_TUNED_PARAMS):
+        assert p.aoa_jitter_gain == 0.0
+    assert TargetTracker(TrackerParams())._jitter is None
+    base = TrackerParams(average_n=1, tag_height_m=0.0, antenna_height_m=0.0, aoa_sigma_rad=math.radians(0.5), imm_high_factor=None,
+                         adapt_rate=0.0, accel_psd_m2_s3=1e-4)
+    gain, offset = 2.0, math.radians(-3.0)
+    on = TargetTracker(replace(base, aoa_jitter_gain=gain, aoa_jitter_offset_rad=offset, aoa_jitter_window=50))
+    off = TargetTracker(base)
+    rng = np.random.default_rng(5)
+    drone = np.array([0.0, 0.0, 0.0])
+    angles = rng.normal(0.0, math.radians(3.0), 300)  # a jittery reading of a target straight ahead
+    for k, a in enumerate(angles):
+        for tr in (on, off):
+            tr.update(0.1 * k, 3.0, float(a), drone, 0.0)
+    want = float(np.sqrt(np.mean(np.diff(angles[-51:]) ** 2)))
+    assert on.aoa_jitter_rad == pytest.approx(want, rel=1e-9) and off.aoa_jitter_rad is None
+    shift = math.atan2(on.estimate()[0][1], on.estimate()[0][0]) - math.atan2(off.estimate()[0][1], off.estimate()[0][0])
+    assert shift == pytest.approx(offset + gain * want, abs=math.radians(0.5))
+
+
+def test_jitter_settings_are_checked():
+    for kw in ({"aoa_jitter_window": 1}, {"aoa_jitter_gain": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(kw))):
+            TargetTracker(TrackerParams(**kw))
+
+
+def test_jitter_settings_reach_the_tracker_from_a_config_that_has_them():
+    """params_from_config maps tracker_aoa_jitter_gain / _window as they are and _offset_deg to rad (a config
+    without the fields keeps the correction off)."""
+    from types import SimpleNamespace
+
+    from services.follower.tracker import params_from_config
+
+    base = SimpleNamespace(tag_height_m=0.1, antenna_height_m=0.05)
+    assert params_from_config(base).aoa_jitter_gain == 0.0
+    p = params_from_config(SimpleNamespace(**vars(base), tracker_aoa_jitter_gain=6.5, tracker_aoa_jitter_window=12,
+                                           tracker_aoa_jitter_offset_deg=-5.7))
+    assert (p.aoa_jitter_gain, p.aoa_jitter_window) == (6.5, 12)
+    assert p.aoa_jitter_offset_rad == pytest.approx(math.radians(-5.7))

@@ -191,6 +191,7 @@ def test_json_output_and_figures(tmp_path):
     assert abs(doc["paper_raw"]["rms_m"] - 0.26) <= 0.02
     assert doc["tracker"]["rms_m"] < doc["paper_raw"]["rms_m"]
     assert doc["selection"]["fitted_on"] == A.name
+    assert set(doc["selection"]) >= {"aoa_jitter", "aoa_jitter_gain", "aoa_jitter_offset_rad"}
     assert doc["tracker"]["rms_m"] < doc["variants"]["none"]["rms_m"]
     pngs = sorted(x.name for x in tmp_path.glob("fig*.png"))
     assert len(pngs) == 6 and pngs[0].startswith("fig25")
@@ -232,6 +233,51 @@ def test_missing_file_exits_2(tmp_path):
     p = subprocess.run(uwbf_cmd("replay-flight", str(tmp_path)), cwd=REPO, capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     assert "time_vec.csv" in p.stderr
+
+
+def test_jitter_model_fitted_on_one_flight_lowers_the_others_aoa_error(flights):
+    """The AoA jitter correction (issue 16): fitted on one flight's mocap, it lowers the OTHER flight's AoA error
+    RMS (what is left after the fitting flight's constant offset); the averaged angle reads low while it jitters.
+    Measured: 16-30-37 -> 17-13-45 5.85 -> 5.71 deg, 17-13-45 -> 16-30-37 6.93 -> 6.37 deg."""
+    for fit_name, judge_name in ((A.name, B.name), (B.name, A.name)):
+        fo, fj = flights[fit_name], flights[judge_name]
+        rows = np.zeros(len(fo.t), dtype=bool)
+        rows[fl.FIRST_ROW : fl.LAST_ROW] = True
+        model = ff.fit_flight_calibration(fo, rows, ff.Candidate(0, 0, 1.0))
+        gain, offset = ff.fit_jitter_model(fo, rows, model)
+        assert gain > 3.0 and offset < 0.0
+        _, avg = fl.true_measurements(fj, fl.setup_geometry(fj), 10)
+        m = fl.stale_rows(fj) == 0
+        m[: fl.FIRST_ROW + 20] = False
+        m[fl.LAST_ROW :] = False
+        left = avg - np.deg2rad(fj.aoa_deg) - model.coef_rad[0]
+        corr = offset + gain * ff.jitter_series(fj)
+        assert np.sqrt(np.mean((left - corr)[m] ** 2)) < np.sqrt(np.mean(left[m] ** 2)) - math.radians(0.1)
+
+
+def test_jitter_series_is_what_the_tracker_computes(flights):
+    f = flights[B.name]
+    p = replace(rf.REPLAY_TUNED_PARAMS, aoa_jitter_gain=1e-9)
+    g = fl.setup_geometry(f)
+    tr = fl.TargetTracker(replace(p, tag_height_m=g.tag_height_m, ground_z_m=g.ground_below_takeoff_m))
+    series = ff.jitter_series(f, p.aoa_jitter_window)
+    stale = fl.stale_rows(f)
+    for i in range(fl.FIRST_ROW, 400):
+        if not stale[i]:
+            tr.update(float(f.t[i]), float(f.range[i]) - 0.1, math.radians(float(f.aoa_deg[i])), f.pos_est[i], float(f.yaw[i]))
+            assert tr.aoa_jitter_rad == pytest.approx(series[i], rel=1e-12, abs=1e-15)
+
+
+def test_calibrated_raw_gets_the_same_jitter_correction(flights, selections):
+    """With the jitter correction selected, the calibrated raw method gets it too (the filter is not credited with it)."""
+    f = flights[A.name]
+    model, params, best, _ = selections[A.name]
+    assert best.jitter and params.aoa_jitter_gain != 0.0  # chosen by the cross-validation inside the other flight
+    with_j = rf.paper_raw_calibrated_estimate(f, model, params.antenna_height_m, params)
+    without = rf.paper_raw_calibrated_estimate(f, model, params.antenna_height_m)
+    assert not np.allclose(with_j[fl.FIRST_ROW : fl.LAST_ROW], without[fl.FIRST_ROW : fl.LAST_ROW])
+    r = rf.replay(A, model, params)
+    assert r["paper_raw_calibrated"] == rf.error_metrics(with_j, f)
 
 
 def test_aoa_bias_flags_reach_the_tracker_and_bad_values_exit_2(tmp_path):
