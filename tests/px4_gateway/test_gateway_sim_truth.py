@@ -68,9 +68,10 @@ def test_gateway_asks_for_the_truth_only_when_told(rig_factory, bus):
 
 
 def test_gateway_publishes_the_true_pose_in_the_estimates_frame(rig_factory, bus, zsession):
-    # the vehicle stands 12 m north, 7 m west of the origin (the projection is exercised), and its estimate is
-    # PX4 SITL's (height off by ~0.45 m for the session): the truth must be the model's, not the estimate
-    vehicle = make_vehicle(initial_position_ned_m=(12.0, -7.0, 0.0), initial_yaw_rad=1.0, estimate="px4-sitl")
+    # the vehicle stands 12 m north, 7 m west of the origin (the projection is exercised), and its estimate reads
+    # 0.5 m high (a GPS-grade estimate with a fixed offset and a small walk): the truth must be the model's, not the estimate
+    vehicle = make_vehicle(initial_position_ned_m=(12.0, -7.0, 0.0), initial_yaw_rad=1.0, estimate="gps",
+                           gps_offset_ned_m=(0.0, 0.0, -0.5), gps_position_sigma_m=(0.02, 0.02, 0.02))
     got = bus.queue("vehicle/sim_truth", maxlen=10_000)
     rig = rig_factory("--sim-truth", vehicle=vehicle)
     rig.wait_state(lambda s: s.link_ok, 15, "first state")
@@ -91,6 +92,6 @@ def test_gateway_publishes_the_true_pose_in_the_estimates_frame(rig_factory, bus
     assert (last.x_m, last.y_m, last.z_m) == pytest.approx((tr.x_m, tr.y_m, tr.z_m), abs=0.015)
     assert last.yaw_rad == pytest.approx(1.0, abs=1e-3) and last.body == "px4-groundtruth"
     st = rig.state()
-    assert abs(st.z_m - last.z_m) > 0.1  # the estimate is not the truth (px4-sitl: its height is off)
+    assert st.z_m - last.z_m == pytest.approx(-0.5, abs=0.1)  # the estimate is not the truth (it reads 0.5 m high)
     h = wait_for(lambda: (x := health(zsession)) and x.get("sim_truth") and x, 5, what="health with sim_truth")
     assert h["sim_truth"]["origin"] == pytest.approx(list(DEFAULT_HOME), abs=1e-6) and h["sim_truth"]["published"] >= 60
