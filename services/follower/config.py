@@ -47,6 +47,8 @@ class FollowerConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_f
     observe_max_climb_m_s: Annotated[float, _m("uwbf: during the take-off, UWB samples taken while the vehicle climbs (or sinks) faster than this are not fed to the tracker, m/s; null or 0: every sample", ge=0.0, le=10.0)] | None = None
     radial_from_range: Annotated[float, _m("uwbf: weight of the measured planar range in the radial error (1: the measured range alone, 0: the tracker's range alone); null: 1", ge=0.0, le=1.0)] | None = None
     close_from_m: Annotated[float, _m("uwbf: close_kp acts on the part of the range error beyond this much inside the following distance, m (the ripple stays out of it); null: 0", ge=0.0, le=10.0)] | None = None
+    ff_tau_s: Annotated[float, _m("uwbf: low-pass time constant of the feed-forward (the tracked velocity is the estimate's noisiest part), s; null or 0: none", ge=0.0, le=10.0)] | None = None
+    ff_caution: Annotated[float, _m("uwbf: the feed-forward is weighted s^2 / (s^2 + ff_caution x the tracked velocity's variance); null: 1", ge=0.0, le=1000.0)] | None = None
     ff_fade_m: Annotated[float, _m("uwbf: inside the following distance the feed-forward toward the target fades out over this distance, m (a target that stops: the drone stops sooner); null or 0: over the whole way to min_distance_m", ge=0.0, le=10.0)] | None = None
     behind_from_m_s: Annotated[float, _m("uwbf: the blend behind the target's velocity starts above this target speed, m/s; null: 0.3", ge=0.0, le=5.0)] | None = None
     # --- mounting of the UWB module -------------------------------------------------------------------------

@@ -45,6 +45,8 @@ def test_overrides_convert_and_validate():
         ({"radial_from_range": 1.5}, "radial_from_range"),
         ({"observe_max_climb_m_s": -0.1}, "observe_max_climb_m_s"),
         ({"tracker_range_sigma_m": 0.0}, "tracker_range_sigma_m"),
+        ({"ff_tau_s": -0.5}, "ff_tau_s"),  # the feed-forward's low-pass and caution
+        ({"ff_caution": -1.0}, "ff_caution"),
     ],
 )
 def test_bad_overrides_name_the_field(overrides, field):
@@ -86,3 +88,12 @@ def test_the_uwbf_law_and_tracker_settings_reach_the_controller():
     assert (p.close_kp, p.close_from_m, p.radial_release_m, p.ff_fade_m, p.radial_from_range, p.observe_max_climb_m_s) == (4.0, 0.02, 0.05, 0.1, 0.5, 0.2)
     assert ctrl.tracker.params.range_sigma_m == 0.015
     assert make_controller("uwbf", load_preset("uwbf-sim")).tracker.params.range_sigma_m == 0.03  # null: the tracker's
+
+
+def test_the_feed_forward_settings_reach_the_law():
+    """ff_tau_s and ff_caution: null keeps the law's defaults (no low-pass, caution 1), a value reaches the law."""
+    bare = make_controller("uwbf", load_preset("uwbf-sim"))
+    assert (bare.params.ff_tau_s, bare.params.ff_caution, bare._ff_filter) == (0.0, 1.0, None)
+    ctrl = make_controller("uwbf", load_preset("uwbf-sim").with_overrides({"ff_tau_s": "0.4", "ff_caution": 3}))
+    assert (ctrl.params.ff_tau_s, ctrl.params.ff_caution) == (0.4, 3.0)
+    assert ctrl._ff_filter is not None

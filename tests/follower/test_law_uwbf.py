@@ -253,6 +253,26 @@ def test_feed_forward_toward_the_target_is_gone_ff_fade_m_inside_the_following_d
     assert 0.7 < default < 1.0 and abs(faded) < 0.1
 
 
+def test_ff_caution_and_ff_tau_s_shape_the_feed_forward():
+    """The target drives away at 1 m/s with the drone at the following distance and the feedback gains at 0: the
+    command is the feed-forward alone. A large ff_caution weighs the tracked velocity's variance more (less is
+    fed forward); ff_tau_s low-passes it (it rises slower and, after 4 s, is still a little below the default)."""
+
+    def commands(**kw):
+        c = make_controller("uwbf", cfg(kp=0.0, kd=0.0, ki=0.0, **kw))
+        out = []
+        for k in range(40):
+            t = 0.1 * k
+            drone = (1.0 * t, 0.0)
+            out.append(c.on_measurement(meas(t, (1.5 + 1.0 * t, 0.0), drone, 0.0, k), state(*drone, vx=1.0, t=t), t).vx_m_s)
+        return np.array(out)
+
+    default, cautious, slow = commands(), commands(ff_caution=100.0), commands(ff_tau_s=1.0)
+    assert 0.7 < default[-1] <= 1.0
+    assert cautious[-1] < 0.2 * default[-1]
+    assert slow[5] < 0.4 * default[5] and 0.8 * default[-1] < slow[-1] < default[-1]
+
+
 def test_the_new_law_constants_default_to_off():
     p = make_controller("uwbf", cfg()).params
     assert (p.close_kp, p.ff_fade_m, p.radial_release_m, p.observe_max_climb_m_s) == (0.0, 0.0, 0.0, 0.0)
