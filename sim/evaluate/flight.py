@@ -92,6 +92,27 @@ def stale_rows(f: Flight) -> np.ndarray:
     return stale
 
 
+TRUTH_GLITCH_TOL_M = 0.10  # the robot drives on a flat floor: its tag's mocap height stays within this of set-up
+
+
+def truth_glitch_rows(f: Flight, tol_m: float = TRUTH_GLITCH_TOL_M, spread_rows: int = 0) -> np.ndarray:
+    """True where the mocap TRUTH of the target is wrong: its height differs from the set-up height (row 15) by more
+    than ``tol_m``. The robot drives on a flat floor, so its tag's height is fixed; a jump of half a metre (17-13-45
+    rows 479-482 and 528-537: the tag 0.07 m below the lab origin, its x, y 0.3-0.5 m off and back) is the mocap's
+    rigid-body fit losing the markers, not the robot. ``spread_rows``: also the rows that many after a glitch (a
+    quantity averaged over the last spread_rows + 1 rows of truth, e.g. the true averaged angle, carries it).
+    Rows before 15 are never flagged."""
+    z = np.asarray(f.target[:, 2], dtype=float)
+    bad = ~(np.abs(z - z[FIRST_ROW]) <= tol_m)
+    bad[:FIRST_ROW] = False  # the logger's start-up zeros, not the truth (no row before 15 is ever used)
+    if spread_rows > 0:
+        out = bad.copy()
+        for k in range(1, spread_rows + 1):
+            out[k:] |= bad[:-k]
+        bad = out
+    return bad
+
+
 @dataclass(frozen=True)
 class Geometry:
     """Heights of the replay, m: tag above the lab floor, the drone's reference point above the floor at

@@ -134,10 +134,11 @@ def fit_aoa_bias(
 # ------------------------------------------------------------------------------ flights and the selection
 def flight_samples(f, rows: np.ndarray, average_n: int = 10, antenna_height_m: float | None = None) -> tuple[np.ndarray, ...]:
     """(measured aoa rad, true averaged array angle rad, measured slant range m, true slant range m) of a
-    calibration flight on the fresh rows of the boolean mask ``rows`` (stale rows dropped)."""
+    calibration flight on the fresh rows of the boolean mask ``rows`` (stale rows dropped, and the rows whose
+    averaged true angle carries a mocap glitch: flight.truth_glitch_rows)."""
     g = fl.setup_geometry(f, fl.PAPER_ANTENNA_OFFSET_M if antenna_height_m is None else antenna_height_m)
     slant, avg = fl.true_measurements(f, g, average_n)
-    m = np.asarray(rows, dtype=bool) & ~fl.stale_rows(f)
+    m = np.asarray(rows, dtype=bool) & ~fl.stale_rows(f) & ~fl.truth_glitch_rows(f, spread_rows=average_n - 1)
     return np.deg2rad(f.aoa_deg[m]), avg[m], f.range[m] - fl.DRIVER_RANGE_OFFSET_M, slant[m]
 
 
@@ -186,11 +187,11 @@ def jitter_series(f, window: int = REPLAY_TUNED_PARAMS.aoa_jitter_window, start_
 def fit_jitter_model(f, rows: np.ndarray, model: AoaBiasModel, window: int = REPLAY_TUNED_PARAMS.aoa_jitter_window,
                      average_n: int = 10) -> tuple[float, float]:
     """(gain, offset rad) of the AoA jitter correction on calibration flight ``f``'s fresh rows ``rows`` (bool
-    mask): least squares of what is left of the true - measured angle after ``model``'s correction against the
-    jitter figure. Raises ValueError with fewer than 20 usable rows."""
+    mask; stale rows and mocap glitches dropped): least squares of what is left of the true - measured angle after
+    ``model``'s correction against the jitter figure. Raises ValueError with fewer than 20 usable rows."""
     g = fl.setup_geometry(f)
     _, avg = fl.true_measurements(f, g, average_n)
-    m = np.asarray(rows, dtype=bool) & ~fl.stale_rows(f)
+    m = np.asarray(rows, dtype=bool) & ~fl.stale_rows(f) & ~fl.truth_glitch_rows(f, spread_rows=average_n - 1)
     jit = jitter_series(f, window)
     ma = np.deg2rad(f.aoa_deg)
     mr = f.range - fl.DRIVER_RANGE_OFFSET_M
@@ -233,16 +234,18 @@ def block_folds(first_row: int, last_row: int, n_rows: int, folds: int = 2) -> l
 
 def cross_validate(f, candidates=CANDIDATES_WITH_JITTER, base: TrackerParams | None = None, folds: int = 2) -> list[tuple[Candidate, float]]:
     """Scores each candidate INSIDE calibration flight ``f``: fit on the other blocks, replay the tracker on
-    the held-out block (started fresh there), pooled 2-D RMS of the lab-frame target error (m). Sorted, best first."""
+    the held-out block (started fresh there), pooled 2-D RMS of the lab-frame target error (m; rows with a mocap
+    glitch of the truth left out: flight.truth_glitch_rows). Sorted, best first."""
     base = REPLAY_TUNED_PARAMS if base is None else base
     scores = []
+    glitch = fl.truth_glitch_rows(f)
     for c in candidates:
         sq = []
         for fit_rows, ev in block_folds(fl.FIRST_ROW, fl.LAST_ROW, len(f.t), folds):
             cal = fit_flight_calibration(f, fit_rows, c, base.average_n)
             p = candidate_params(f, fit_rows, c, base, cal)
             est = fl.run_tracker(f, p, cal, rows=ev)["est"]
-            e = (est - f.target[:, :2])[ev]
+            e = (est - f.target[:, :2])[ev][~glitch[ev]]
             e = e[np.all(np.isfinite(e), axis=1)]
             sq.append(np.sum(e**2, axis=1))
         scores.append((c, float(np.sqrt(np.mean(np.concatenate(sq))))))

@@ -34,6 +34,7 @@ from sim.evaluate.flight import (
     FIRST_ROW,
     LAST_ROW,
     PAPER_ANTENNA_OFFSET_M,
+    TRUTH_GLITCH_TOL_M,
     Flight,
     FlightError,
     load_flight,
@@ -41,6 +42,7 @@ from sim.evaluate.flight import (
     setup_geometry,
     stale_rows,
     true_measurements,
+    truth_glitch_rows,
 )
 
 
@@ -86,9 +88,13 @@ def paper_raw_calibrated_estimate(f: Flight, calibration, antenna_height_m: floa
     return out + f.pos_mocap[FIRST_ROW, :2]
 
 
-def error_metrics(est_xy: np.ndarray, f: Flight, rows: slice = slice(FIRST_ROW, LAST_ROW)) -> dict:
-    """2-D RMS and per-axis max abs error (m) of an estimate against the mocap target over ``rows``."""
+def error_metrics(est_xy: np.ndarray, f: Flight, rows: slice = slice(FIRST_ROW, LAST_ROW), drop_truth_glitches: bool = True) -> dict:
+    """2-D RMS and per-axis max abs error (m) of an estimate against the mocap target over ``rows``; with
+    ``drop_truth_glitches`` the rows where the mocap truth itself is wrong (flight.truth_glitch_rows: 14 rows of
+    17-13-45, none of 16-30-37) are left out, for every method alike."""
     e = (est_xy - f.target[:, :2])[rows]
+    if drop_truth_glitches:
+        e = e[~truth_glitch_rows(f)[rows]]
     e = e[np.all(np.isfinite(e), axis=1)]
     if len(e) == 0:
         return {"rms_m": None, "max_x_m": None, "max_y_m": None, "rows": 0}
@@ -115,7 +121,7 @@ def calibration_from_flight(f: Flight, average_n: int = 10, antenna_height_m: fl
     slant, avg = true_measurements(f, g, average_n)
     rows = np.zeros(len(f.t), dtype=bool)
     rows[FIRST_ROW:LAST_ROW] = True
-    rows &= ~stale_rows(f)
+    rows &= ~stale_rows(f) & ~truth_glitch_rows(f, spread_rows=average_n - 1)
     mr = f.range[rows] - DRIVER_RANGE_OFFSET_M
     ma = np.deg2rad(f.aoa_deg[rows])
     return Calibration.fit(ma, avg[rows], mr, slant[rows], RANGE_KNOTS_M, AOA_KNOTS_RAD, channel=5, aoa_valid_rad=math.radians(75.0))
@@ -171,6 +177,10 @@ def replay(flight_dir: str | Path, calibration=None, params: TrackerParams = REP
         "tracker": error_metrics(res["est"], f),
         "paper_raw": error_metrics(raw, f),
         "paper_raw_calibrated": error_metrics(raw_cal, f),
+        # the same over every row, the mocap glitches of the truth included (the paper's script kept them)
+        "all_rows": {k: error_metrics(e, f, drop_truth_glitches=False) for k, e in
+                     (("tracker", res["est"]), ("paper_raw", raw), ("paper_raw_calibrated", raw_cal))},
+        "truth_glitch_rows": int(truth_glitch_rows(f)[FIRST_ROW:LAST_ROW].sum()),
         "stale_rows_dropped": res["stale_rows"],
         "tracker_stats": res["stats"],
         "_flight": f,
@@ -293,7 +303,9 @@ def _fmt(v) -> str:
 def write_report(results: dict, out: Path, figures: list[Path]) -> Path:
     """A markdown report of every calibration variant's metrics (and the figures)."""
     lines = [f"# replay-flight {results['flight']}", "", "Rows 15..1200 (t = 1.5 .. 120 s), error against the mocap target, lab frame.", ""]
-    lines += [f"Stale rows dropped: {results['stale_rows_dropped']}", ""]
+    lines += [f"Stale rows dropped: {results['stale_rows_dropped']}. Rows where the mocap truth is wrong (the tag's height "
+              f"off its set-up height by > {TRUTH_GLITCH_TOL_M} m: the markers lost), left out of every metric below: "
+              f"{results.get('truth_glitch_rows', 0)}.", ""]
     lines += ["| method | calibration | 2-D RMS m | max abs x m | max abs y m |", "| --- | --- | --- | --- | --- |"]
     m = results["paper_raw"]
     lines.append(f"| paper raw | none (the paper's script) | {_fmt(m['rms_m'])} | {_fmt(m['max_x_m'])} | {_fmt(m['max_y_m'])} |")
@@ -314,6 +326,10 @@ def write_report(results: dict, out: Path, figures: list[Path]) -> Path:
         for k, g in goals.items():
             lines.append(f"| {names.get(k, k)} | {_fmt(g['value'])} | {_fmt(g['limit'])} | {'met' if g['met'] else 'missed'} |")
         lines.append("")
+    allr = results.get("all_rows")
+    if allr and results.get("truth_glitch_rows"):
+        lines += ["Over every row, the truth's glitches included (reported calibration): "
+                  + "; ".join(f"{k} {_fmt(m['rms_m'])} / {_fmt(m['max_x_m'])} / {_fmt(m['max_y_m'])} m" for k, m in allr.items()) + ".", ""]
     sel = results.get("selection")
     if sel:
         lines += [
@@ -440,6 +456,8 @@ def main(argv: list[str] | None = None) -> int:
     results["paper_raw"] = base["paper_raw"]
     results["paper_raw_calibrated"] = base["paper_raw_calibrated"]
     results["stale_rows_dropped"] = base["stale_rows_dropped"]
+    results["truth_glitch_rows"] = base["truth_glitch_rows"]
+    results["all_rows"] = base["all_rows"]
     results["selection"] = selection
     results["goals"] = judge(base["tracker"], base["paper_raw_calibrated"]) if reported != "none" else {}
 
@@ -456,7 +474,8 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         run_dir = str(out)
     if args.json:
-        doc = {k: results[k] for k in ("tracker", "paper_raw", "paper_raw_calibrated", "flight", "reported", "stale_rows_dropped", "selection", "goals")}
+        doc = {k: results[k] for k in ("tracker", "paper_raw", "paper_raw_calibrated", "flight", "reported", "stale_rows_dropped",
+                                       "truth_glitch_rows", "all_rows", "selection", "goals")}
         doc["variants"] = {k: v["tracker"] for k, v in results["variants"].items()}
         doc["variants_paper_raw_calibrated"] = {k: v["paper_raw_calibrated"] for k, v in results["variants"].items()}
         doc["run_dir"] = run_dir

@@ -11,9 +11,11 @@ Rows are labelled by what they may use:
 * ``bound``: an optimistic bound of another kind (settings tuned on the judged flight itself, a future sample).
 
 Each row gives the tracker's 2-D RMS and worst axis, the calibrated raw method's with the same AoA correction
-(where a row corrects the angle), and the AoA error RMS left on the judged flight (true averaged array angle
-minus the corrected measurement, fresh rows 15..1200, the constant offset removed by the other flight's
-calibration). Frames and rows as in flight.py. Pure helpers at the top; ``study`` runs one direction.
+(where a row corrects the angle; the selected AoA jitter correction too, which a row's own angle correction
+replaces), and the AoA error RMS left on the judged flight (true averaged array angle minus the corrected
+measurement, fresh rows 15..1200, the constant offset removed by the other flight's calibration). Errors leave out
+the rows where the mocap truth is wrong (flight.truth_glitch_rows). Frames and rows as in flight.py. Pure helpers
+at the top; ``study`` runs one direction.
 """
 
 from __future__ import annotations
@@ -275,19 +277,30 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
     base_err = err_f - offset  # what is left after the constant calibration
     rows: list[dict] = []
 
-    def add(name: str, kind: str, est=None, corr=None, p: TrackerParams | None = None, note: str = ""):
+    # a row that corrects the angle itself (corr) replaces the selected AoA jitter correction (its model of the
+    # same error, fitted without it), so it runs with the jitter correction off; the others keep the selection's
+    no_jitter = replace(params, aoa_jitter_gain=0.0, aoa_jitter_offset_rad=0.0)
+
+    def add(name: str, kind: str, est=None, corr=None, p: TrackerParams | None = None, note: str = "", raw=None):
         ff_ = f if corr is None else with_aoa_correction(f, corr)
+        p = p or (params if corr is None else no_jitter)
         if est is None:
-            est = fl.run_tracker(ff_, p or params, model)["est"]
+            est = fl.run_tracker(ff_, p, model)["est"]
         row = {"name": name, "kind": kind, "tracker": _short(error_metrics(est, f)), "note": note}
-        raw = paper_raw_calibrated_estimate(ff_, model, (p or params).antenna_height_m)
+        if raw is None:  # the calibrated raw method with the same AoA corrections (the jitter's too, when on)
+            raw = paper_raw_calibrated_estimate(ff_, model, p.antenna_height_m, p)
         row["raw_calibrated"] = _short(error_metrics(raw, f))
         left = base_err - (0.0 if corr is None else corr)
+        if corr is None and p.aoa_jitter_gain != 0.0:  # the jitter correction is what the tracker's angle gets
+            left = left - (p.aoa_jitter_offset_rad + p.aoa_jitter_gain * ff.jitter_series(f, p.aoa_jitter_window))
         row["aoa_err_rms_deg"] = float(np.degrees(np.sqrt(np.mean(left[mf] ** 2))))
         rows.append(row)
 
     add("tracker as replay-flight reports it", "online",
-        note=f"selected inside {other.name}: aoa sigma {best.aoa_sigma_deg} deg, accel {best.accel_psd_m2_s3}")
+        note=f"selected inside {other.name}: aoa sigma {best.aoa_sigma_deg} deg, accel {best.accel_psd_m2_s3}, "
+             f"jitter correction {'gain %.2f' % params.aoa_jitter_gain if best.jitter else 'off'}")
+    if best.jitter:
+        add("... without the AoA jitter correction (nor for the calibrated raw method)", "online", p=no_jitter)
 
     # 1. the AoA error as a Gauss-Markov state (bounded variance), the fast part's sigma below the total
     gm = ((5.0, 1.0, 2.0), (5.0, 3.0, 2.0), (8.0, 3.0, 2.0), (5.0, 3.0, 4.0)) if not quick else ((5.0, 3.0, 2.0),)
@@ -347,6 +360,21 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
     shifted = replace(f, aoa_deg=np.concatenate([f.aoa_deg[shift:], np.full(shift, f.aoa_deg[-1])]))
     add(f"each AoA sample used {shift} rows earlier (an extra latency modelled perfectly)", "bound",
         est=fl.run_tracker(shifted, params, model)["est"])
+    # how slow the calibrated raw method's error is: a centred moving average of its estimate (it uses the future,
+    # the window chosen on this flight) is the best any smoother of those positions does, a causal filter does worse
+    raw_cal = paper_raw_calibrated_estimate(f, model, params.antenna_height_m, params)
+    filled = raw_cal.copy()
+    for i in range(1, len(filled)):
+        if not np.all(np.isfinite(filled[i])):
+            filled[i] = filled[i - 1]
+    filled = np.nan_to_num(filled)
+    smooth = []
+    for n in (3, 5, 10, 20, 40, 80):
+        sm = np.column_stack([centred_mean(filled[:, 0], n), centred_mean(filled[:, 1], n)])
+        smooth.append((error_metrics(sm, f)["rms_m"], n, sm))
+    _, n_best, sm_best = min(smooth, key=lambda x: x[0])
+    add("calibrated raw estimate, centred moving average (uses the future; best window 3-80 rows on this flight)", "bound",
+        est=sm_best, raw=raw_cal, note=f"window {n_best} rows")
     add("slow AoA error removed (true error, centred 1-s mean)", "oracle", corr=centred_mean(err_f, 10) - offset)
     add("true AoA error removed (true angle, measured range)", "oracle", corr=err_f - offset)
     return {"flight": f.name, "calibrated_from": other.name, "rows": rows, "place_repeatability": place_repeatability(f, other)}

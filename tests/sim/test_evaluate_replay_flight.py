@@ -66,8 +66,8 @@ def test_tracker_beats_raw_calibrated_from_other_flight(flights, selections, nam
     model, params, best, _ = selections[name]
     raw = rf.error_metrics(rf.paper_raw_estimate(f), f)
     trk = rf.error_metrics(fl.run_tracker(f, params, model)["est"], f)
-    # honest bound of what it reaches (goal 0.15 m not met: 0.207 / 0.183 m, see docs/beyond-the-paper.md)
-    assert trk["rms_m"] <= 0.21
+    # honest bound of what it reaches (goal 0.15 m not met: 0.191 / 0.173 m, see docs/beyond-the-paper.md)
+    assert trk["rms_m"] <= 0.20
     assert trk["rms_m"] < raw["rms_m"] - 0.06
     assert trk["max_y_m"] < raw["max_y_m"]
     assert trk["rows"] == raw["rows"]
@@ -326,3 +326,23 @@ def test_flight_path_drops_the_motion_capture_glitches():
     t16, xy16, _ = load_flight_path(A)
     t0, xy0, _ = load_flight_path(A, max_speed_m_s=None)
     assert len(t16) == len(t0)  # the clean flight loses nothing
+
+
+def test_truth_glitch_rows_are_the_mocap_losing_the_robots_tag(flights):
+    """17-13-45 has 14 rows where the tag's mocap height jumps ~0.48 m (below the lab origin) and its x, y 0.3-0.5 m:
+    the truth is wrong there, for every method alike; 16-30-37 has none. The logger's start-up rows are not flagged."""
+    b = fl.truth_glitch_rows(flights[B.name])
+    assert np.flatnonzero(b).tolist() == [479, 480, 481, 482, *range(528, 538)]
+    assert not fl.truth_glitch_rows(flights[A.name]).any()
+    spread = fl.truth_glitch_rows(flights[B.name], spread_rows=9)
+    assert spread[479:492].all() and not spread[492] and spread[528:547].all() and not spread[547]
+
+
+def test_error_metrics_leave_out_the_truth_glitches_unless_told(flights):
+    f = flights[B.name]
+    est = f.target[:, :2].copy()  # a perfect estimate of the (glitchy) truth, then one glitch row's truth "fixed"
+    est[480] = f.target[478, :2]
+    good = rf.error_metrics(est, f)
+    every = rf.error_metrics(est, f, drop_truth_glitches=False)
+    assert good["rows"] == every["rows"] - 14 and good["rms_m"] == 0.0
+    assert every["max_y_m"] > 0.3

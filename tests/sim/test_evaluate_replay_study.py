@@ -82,6 +82,10 @@ def test_oracle_rows_bound_the_filter_and_the_online_rows_stay_near_the_baseline
     assert 0.19 < base < 0.22
     online = [r["tracker"]["rms_m"] for r in res["rows"] if r["kind"] == "online"]
     assert min(online) > 0.15
+    # the calibrated raw method's error is slow: even a centred (future-using) moving average of its positions, the
+    # window chosen on the judged flight, takes off less than the 20 % the issue asks of the filter (measured 9 %)
+    sm = next(r for r in res["rows"] if r["name"].startswith("calibrated raw estimate, centred moving average"))
+    assert sm["kind"] == "bound" and 0.8 * sm["raw_calibrated"]["rms_m"] < sm["tracker"]["rms_m"] < sm["raw_calibrated"]["rms_m"]
 
 
 def test_cli_bad_flight_exits_2(tmp_path):
