@@ -54,6 +54,18 @@ def centred_mean(a: np.ndarray, n: int) -> np.ndarray:
     return np.convolve(np.pad(a, (n // 2, n - 1 - n // 2), mode="edge"), np.ones(n) / n, mode="valid")
 
 
+def fill_gaps(xy: np.ndarray) -> np.ndarray:
+    """Rows with a NaN take the last finite row before them (the first finite row for those before it)."""
+    out = np.array(xy, dtype=float)
+    ok = np.all(np.isfinite(out), axis=1)
+    if not ok.any():
+        raise ValueError("no finite row to fill from")
+    idx = np.where(ok, np.arange(len(out)), 0)
+    idx = np.maximum.accumulate(idx)
+    idx[: int(np.argmax(ok))] = int(np.argmax(ok))
+    return out[idx]
+
+
 def fresh_mask(f: fl.Flight) -> np.ndarray:
     """Rows 15..1200 that carry a fresh UWB sample."""
     m = np.zeros(len(f.t), dtype=bool)
@@ -363,11 +375,7 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
     # how slow the calibrated raw method's error is: a centred moving average of its estimate (it uses the future,
     # the window chosen on this flight) is the best any smoother of those positions does, a causal filter does worse
     raw_cal = paper_raw_calibrated_estimate(f, model, params.antenna_height_m, params)
-    filled = raw_cal.copy()
-    for i in range(1, len(filled)):
-        if not np.all(np.isfinite(filled[i])):
-            filled[i] = filled[i - 1]
-    filled = np.nan_to_num(filled)
+    filled = fill_gaps(raw_cal)
     smooth = []
     for n in (3, 5, 10, 20, 40, 80):
         sm = np.column_stack([centred_mean(filled[:, 0], n), centred_mean(filled[:, 1], n)])

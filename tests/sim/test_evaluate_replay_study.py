@@ -82,13 +82,20 @@ def test_oracle_rows_bound_the_filter_and_the_online_rows_stay_near_the_baseline
     assert 0.19 < base < 0.22
     online = [r["tracker"]["rms_m"] for r in res["rows"] if r["kind"] == "online"]
     assert min(online) > 0.15
-    # the calibrated raw method's error is slow: even a centred (future-using) moving average of its positions, the
-    # window chosen on the judged flight, takes off less than the 20 % the issue asks of the filter (measured 9 %)
+    # a centred (future-using) moving average of the calibrated raw positions does what no causal setting does:
+    # the AoA error swings at periods of seconds while the robot drives straight (measured 0.196 -> 0.162 m, 8 s)
     sm = next(r for r in res["rows"] if r["name"].startswith("calibrated raw estimate, centred moving average"))
-    assert sm["kind"] == "bound" and 0.8 * sm["raw_calibrated"]["rms_m"] < sm["tracker"]["rms_m"] < sm["raw_calibrated"]["rms_m"]
+    assert sm["kind"] == "bound" and sm["tracker"]["rms_m"] < 0.9 * sm["raw_calibrated"]["rms_m"] < base
 
 
 def test_cli_bad_flight_exits_2(tmp_path):
     p = subprocess.run([sys.executable, "-m", "sim.evaluate.replay_study", str(tmp_path / "nope"), str(tmp_path)],
                        cwd=REPO, capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "replay_study:" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_fill_gaps_carries_the_last_finite_row_and_backfills_the_start():
+    a = np.array([[np.nan, np.nan], [1.0, 2.0], [np.nan, 0.0], [3.0, 4.0], [np.nan, np.nan]])
+    assert rs.fill_gaps(a).tolist() == [[1.0, 2.0], [1.0, 2.0], [1.0, 2.0], [3.0, 4.0], [3.0, 4.0]]
+    with pytest.raises(ValueError):
+        rs.fill_gaps(np.full((3, 2), np.nan))
