@@ -66,6 +66,25 @@ def fill_gaps(xy: np.ndarray) -> np.ndarray:
     return out[idx]
 
 
+def slow_fast_split(est_xy: np.ndarray, f: fl.Flight, window_rows: int = 20) -> dict:
+    """2-D RMS (m) of an estimate's lab-frame error against the mocap target, split into its slow part (centred
+    ``window_rows`` mean of the error) and the rest (fast), over rows 15..1200 less half a window at each end and
+    the truth's glitches (with a window's spread). Gaps in the estimate are filled (fill_gaps) first."""
+    e = fill_gaps(est_xy) - f.target[:, :2]
+    slow = np.column_stack([centred_mean(e[:, 0], window_rows), centred_mean(e[:, 1], window_rows)])
+    h = window_rows // 2
+    m = np.zeros(len(e), dtype=bool)
+    m[fl.FIRST_ROW + h : fl.LAST_ROW - h] = True
+    g = fl.truth_glitch_rows(f)
+    near = g.copy()  # a glitch and the half window either side of it (the centred mean carries it there)
+    for k in range(1, h + 1):
+        near[k:] |= g[:-k]
+        near[:-k] |= g[k:]
+    m &= ~near
+    rms = lambda x: float(np.sqrt(np.mean(np.sum(x[m] ** 2, axis=1))))  # noqa: E731
+    return {"total_m": rms(e), "slow_m": rms(slow), "fast_m": rms(e - slow), "window_rows": window_rows}
+
+
 def fresh_mask(f: fl.Flight) -> np.ndarray:
     """Rows 15..1200 that carry a fresh UWB sample."""
     m = np.zeros(len(f.t), dtype=bool)
@@ -385,7 +404,9 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
         est=sm_best, raw=raw_cal, note=f"window {n_best} rows")
     add("slow AoA error removed (true error, centred 1-s mean)", "oracle", corr=centred_mean(err_f, 10) - offset)
     add("true AoA error removed (true angle, measured range)", "oracle", corr=err_f - offset)
-    return {"flight": f.name, "calibrated_from": other.name, "rows": rows, "place_repeatability": place_repeatability(f, other)}
+    split = {"tracker": slow_fast_split(fl.run_tracker(f, params, model)["est"], f), "raw_calibrated": slow_fast_split(raw_cal, f)}
+    return {"flight": f.name, "calibrated_from": other.name, "rows": rows, "place_repeatability": place_repeatability(f, other),
+            "error_split": split}
 
 
 def place_repeatability(f: fl.Flight, other: fl.Flight, radius_m: float = 0.3) -> dict:
@@ -450,6 +471,9 @@ def main(argv: list[str] | None = None) -> int:
             corr = "-" if pr["corr"] is None else f"{pr['corr']:.2f}"
             print(f"\n{r['flight']}: AoA error vs the other flight's at the nearest drone+robot place (within 0.3 m, "
                   f"{pr['matched_frac']:.0%} of rows matched): correlation {corr}")
+            sp = r["error_split"]
+            print(f"{r['flight']}: error split at {sp['tracker']['window_rows'] / 10:g} s (centred mean = slow, the rest = fast), "
+                  + "; ".join(f"{k} total {v['total_m']:.3f} slow {v['slow_m']:.3f} fast {v['fast_m']:.3f} m" for k, v in sp.items()))
     return 0
 
 

@@ -99,3 +99,13 @@ def test_fill_gaps_carries_the_last_finite_row_and_backfills_the_start():
     assert rs.fill_gaps(a).tolist() == [[1.0, 2.0], [1.0, 2.0], [1.0, 2.0], [3.0, 4.0], [3.0, 4.0]]
     with pytest.raises(ValueError):
         rs.fill_gaps(np.full((3, 2), np.nan))
+
+
+@pytest.mark.skipif(not A.is_dir(), reason="paper-flights dataset not available")
+def test_slow_fast_split_of_a_constant_offset_and_of_white_noise():
+    f = fl.load_flight(B)
+    off = rs.slow_fast_split(f.target[:, :2] + [0.1, 0.0], f)
+    assert off["slow_m"] == pytest.approx(0.1) and off["fast_m"] == pytest.approx(0.0, abs=1e-12)
+    noise = np.random.default_rng(1).normal(0.0, 0.05, (len(f.t), 2))
+    sp = rs.slow_fast_split(f.target[:, :2] + noise, f)
+    assert sp["fast_m"] > 0.06 and sp["slow_m"] < 0.025  # 0.05 * sqrt(2) total, 1/sqrt(20) of it slow
