@@ -228,6 +228,9 @@ def write_figures(result: dict, out: Path, calibration=None) -> list[Path]:
     raw_cal = result.get("_raw_cal")
     s = slice(FIRST_ROW, LAST_ROW)
     t = f.t[s]
+    glitch = truth_glitch_rows(f)
+    target = f.target.copy()
+    target[glitch] = np.nan  # the mocap truth is wrong there (left out of the metrics): not drawn, shaded in Fig. 30
     out.mkdir(parents=True, exist_ok=True)
     paths = []
 
@@ -239,7 +242,7 @@ def write_figures(result: dict, out: Path, calibration=None) -> list[Path]:
         paths.append(p)
 
     fig, ax = plt.subplots(figsize=(6, 6))
-    ax.plot(f.target[s, 1], f.target[s, 0], label="target (mocap)")
+    ax.plot(target[s, 1], target[s, 0], label="target (mocap)")
     ax.plot(f.pos_mocap[s, 1], f.pos_mocap[s, 0], label="drone (mocap)")
     ax.set_xlabel("y east [m]"), ax.set_ylabel("x north [m]"), ax.axis("equal"), ax.grid(True), ax.legend()
     ax.set_title(f"Fig. 25: trajectories, {f.name}")
@@ -274,7 +277,7 @@ def write_figures(result: dict, out: Path, calibration=None) -> list[Path]:
     save(fig, "fig28_height.png")
 
     fig, ax = plt.subplots(figsize=(6, 6))
-    ax.plot(f.target[s, 1], f.target[s, 0], label="target (mocap)")
+    ax.plot(target[s, 1], target[s, 0], label="target (mocap)")
     ax.plot(raw[s, 1], raw[s, 0], label="paper raw", alpha=0.6)
     if raw_cal is not None:
         ax.plot(raw_cal[s, 1], raw_cal[s, 0], label="paper raw, calibrated", alpha=0.6)
@@ -284,11 +287,15 @@ def write_figures(result: dict, out: Path, calibration=None) -> list[Path]:
     save(fig, "fig29_target_estimate.png")
 
     fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    g_rows = np.flatnonzero(glitch[s])
+    runs = np.split(g_rows, np.flatnonzero(np.diff(g_rows) > 1) + 1) if len(g_rows) else []
     for k, name in enumerate("xy"):
-        axs[k].plot(t, raw[s, k] - f.target[s, k], label="paper raw", alpha=0.6)
+        axs[k].plot(t, raw[s, k] - target[s, k], label="paper raw", alpha=0.6)
         if raw_cal is not None:
-            axs[k].plot(t, raw_cal[s, k] - f.target[s, k], label="paper raw, calibrated", alpha=0.6)
-        axs[k].plot(t, est[s, k] - f.target[s, k], label="tracker")
+            axs[k].plot(t, raw_cal[s, k] - target[s, k], label="paper raw, calibrated", alpha=0.6)
+        axs[k].plot(t, est[s, k] - target[s, k], label="tracker")
+        for j, r in enumerate(runs):
+            axs[k].axvspan(t[r[0]] - 0.05, t[r[-1]] + 0.05, color="0.8", label="mocap truth lost" if j == 0 else None)
         axs[k].set_ylabel(f"{name} error [m]"), axs[k].grid(True), axs[k].legend()
     axs[1].set_xlabel("t [s]")
     axs[0].set_title("Fig. 30: target localization error")
