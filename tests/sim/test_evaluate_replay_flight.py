@@ -238,7 +238,7 @@ def test_missing_file_exits_2(tmp_path):
 def test_jitter_model_fitted_on_one_flight_lowers_the_others_aoa_error(flights):
     """The AoA jitter correction (issue 16): fitted on one flight's mocap, it lowers the OTHER flight's AoA error
     RMS (what is left after the fitting flight's constant offset); the averaged angle reads low while it jitters.
-    Measured: 16-30-37 -> 17-13-45 5.85 -> 5.71 deg, 17-13-45 -> 16-30-37 6.93 -> 6.37 deg."""
+    Measured: 16-30-37 -> 17-13-45 5.85 -> 5.71 deg, 17-13-45 -> 16-30-37 6.93 -> 6.39 deg."""
     for fit_name, judge_name in ((A.name, B.name), (B.name, A.name)):
         fo, fj = flights[fit_name], flights[judge_name]
         rows = np.zeros(len(fo.t), dtype=bool)
