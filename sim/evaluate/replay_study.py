@@ -234,6 +234,48 @@ def mocap_line_of_sight(f: fl.Flight) -> np.ndarray:
     return np.arctan2(d[:, 1], d[:, 0])
 
 
+# ---------------------------------------------------------------------------------------------- UWB latency
+def uwb_shifted(f: fl.Flight, k: int) -> fl.Flight:
+    """A copy whose row i carries the UWB sample (range, AoA) of row i + k (the last one repeated at the end):
+    the sample paired with the pose k rows before it."""
+    if k == 0:
+        return f
+    sh = lambda a: np.concatenate([a[k:], np.repeat(a[-1:], k)])  # noqa: E731
+    return replace(f, range=sh(f.range), aoa_deg=sh(f.aoa_deg))
+
+
+def run_tracker_with_latency(f: fl.Flight, params: TrackerParams, cal, k: int) -> np.ndarray:
+    """Online latency compensation of k rows: the UWB sample logged at row i is taken as measured at row i - k
+    (fed with that row's pose and stamp; the tracker keeps the poses), and the estimate given at row i is the
+    state predicted to row i's time. Lab frame (n, 2), what the drone would have at each row."""
+    g = uwb_shifted(f, k)
+    geo = fl.setup_geometry(g, params.antenna_height_m)
+    tr = TargetTracker(replace(params, tag_height_m=geo.tag_height_m, ground_z_m=geo.ground_below_takeoff_m), cal)
+    stale = fl.stale_rows(g)
+    est = np.full((len(f.t), 2), np.nan)
+    for j in range(fl.FIRST_ROW, min(fl.LAST_ROW, len(f.t) - k)):
+        t = float(g.t[j])
+        if stale[j]:
+            tr.skip_frame(t, g.pos_est[j], float(g.yaw[j]))
+        else:
+            tr.update(t, float(g.range[j]) - fl.DRIVER_RANGE_OFFSET_M, math.radians(float(g.aoa_deg[j])), g.pos_est[j], float(g.yaw[j]))
+        e = tr.estimate(float(f.t[j + k]))
+        if e is not None:
+            est[j + k] = e[0] + f.pos_mocap[fl.FIRST_ROW, :2]
+    return est
+
+
+def raw_with_latency(f: fl.Flight, model, params: TrackerParams, k: int) -> np.ndarray:
+    """The calibrated raw method with the same latency: the sample of row i with the pose of row i - k (it has no
+    velocity to predict with: the position then is its estimate now). Lab frame (n, 2)."""
+    r = paper_raw_calibrated_estimate(uwb_shifted(f, k), model, params.antenna_height_m, params)
+    if k == 0:
+        return r
+    out = np.full_like(r, np.nan)
+    out[k:] = r[:-k]
+    return out
+
+
 # ---------------------------------------------------------------------------------------------- oracle tracker
 class _SpeedOracleTracker(TargetTracker):
     """The tracker plus a pseudo-measurement of the target's TRUE speed (mocap) after each accepted sample:
@@ -387,10 +429,30 @@ def study(f: fl.Flight, other: fl.Flight, quick: bool = False) -> dict:
         _, s, q = min(scored)
         add("tracker settings tuned on this flight (the best of 16: AoA sigma 2-10 deg x accel 0.001-0.1)", "bound",
             p=replace(params, aoa_sigma_rad=math.radians(s), accel_psd_m2_s3=q), note=f"aoa sigma {s:g} deg, accel {q:g}")
+        # ... and the turn-aware IMM on top (low noise on the straights, the manoeuvre mode in the turns)
+        scored = []
+        for q in (0.001, 0.002, 0.005, 0.02):
+            for hf in (10.0, 30.0, 100.0):
+                for pe, pl in ((0.002, 0.3), (0.02, 0.2)):
+                    pg = replace(params, accel_psd_m2_s3=q, imm_high_factor=hf, imm_p_enter=pe, imm_p_leave=pl)
+                    scored.append((error_metrics(fl.run_tracker(f, pg, model)["est"], f)["rms_m"], q, hf, pe, pl))
+        _, q, hf, pe, pl = min(scored)
+        add("the IMM (CV + manoeuvre mode) tuned on this flight (the best of 24: accel 0.001-0.02 x factor 10-100 x "
+            "switching)", "bound", p=replace(params, accel_psd_m2_s3=q, imm_high_factor=hf, imm_p_enter=pe, imm_p_leave=pl),
+            note=f"accel {q:g}, factor {hf:g}, p_enter {pe:g}, p_leave {pl:g}")
     shift = 3
     shifted = replace(f, aoa_deg=np.concatenate([f.aoa_deg[shift:], np.full(shift, f.aoa_deg[-1])]))
-    add(f"each AoA sample used {shift} rows earlier (an extra latency modelled perfectly)", "bound",
-        est=fl.run_tracker(shifted, params, model)["est"])
+    add(f"each AoA sample used {shift} rows earlier (uses the future: a latency undone for free)", "bound",
+        est=fl.run_tracker(shifted, params, model)["est"],
+        raw=paper_raw_calibrated_estimate(shifted, model, params.antenna_height_m, params))
+    # the same latency undone online: chosen on the other flight (its own constant calibration), both methods
+    cal_o = fl_calibration_self(other, params)
+    ks = (0, 1, 2, 3, 4) if not quick else (0, 2)
+    k_best = min(ks, key=lambda k: error_metrics(run_tracker_with_latency(other, params, cal_o, k), other)["rms_m"])
+    k_show = k_best if k_best else 2
+    add(f"UWB latency of {k_show} rows undone online (pose then, estimate predicted to now)", "online",
+        est=run_tracker_with_latency(f, params, model, k_show), raw=raw_with_latency(f, model, params, k_show),
+        note=f"chosen on the other flight among {ks}: {k_best} rows" + ("" if k_best else " (shown: 2)"))
     # how slow the calibrated raw method's error is: a centred moving average of its estimate (it uses the future,
     # the window chosen on this flight) is the best any smoother of those positions does, a causal filter does worse
     raw_cal = paper_raw_calibrated_estimate(f, model, params.antenna_height_m, params)

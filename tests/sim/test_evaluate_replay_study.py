@@ -13,6 +13,7 @@ import pytest
 from conftest import DATASETS, REPO
 from sim.evaluate import flight as fl
 from sim.evaluate import replay_study as rs
+from sim.evaluate.replay_flight import paper_raw_calibrated_estimate
 
 FLIGHTS = DATASETS / "paper-flights"
 A = FLIGHTS / "2024-05-27T16-30-37"
@@ -109,3 +110,20 @@ def test_slow_fast_split_of_a_constant_offset_and_of_white_noise():
     noise = np.random.default_rng(1).normal(0.0, 0.05, (len(f.t), 2))
     sp = rs.slow_fast_split(f.target[:, :2] + noise, f)
     assert sp["fast_m"] > 0.06 and sp["slow_m"] < 0.025  # 0.05 * sqrt(2) total, 1/sqrt(20) of it slow
+
+
+@pytest.mark.skipif(not A.is_dir(), reason="paper-flights dataset not available")
+def test_latency_helpers_pair_the_sample_with_the_earlier_pose_and_the_raw_method_carries_it():
+    f = fl.load_flight(B)
+    g = rs.uwb_shifted(f, 2)
+    assert np.array_equal(g.range[:-2], f.range[2:]) and np.array_equal(g.aoa_deg[:-2], f.aoa_deg[2:])
+    assert np.array_equal(g.pos_est, f.pos_est) and rs.uwb_shifted(f, 0) is f
+    params = fl.REPLAY_TUNED_PARAMS
+    cal = rs.fl_calibration_self(f, params)
+    r0 = rs.raw_with_latency(f, cal, params, 0)
+    r2 = rs.raw_with_latency(f, cal, params, 2)
+    row = 500  # row i of the 2-row version: sample i with pose i - 2 ... the 0-row version's row i - 2 with sample i
+    want = paper_raw_calibrated_estimate(g, cal, params.antenna_height_m, params)[row - 2]
+    assert np.allclose(r2[row], want, equal_nan=True) and not np.allclose(r2[row], r0[row])
+    e0 = rs.run_tracker_with_latency(f, params, cal, 0)
+    assert np.allclose(e0, fl.run_tracker(f, params, cal)["est"], equal_nan=True)  # 0 rows: the replay's own loop
