@@ -3,9 +3,11 @@
 Reads a flight in the layout of shared/datasets/paper-flights (one value or one x,y,z row per line, 10 Hz,
 row i of every file is the same instant), drops the logger's repeated stale rows, runs the tracker on the
 UWB, yaw and PX4 position logs, and compares the target estimate with the mocap truth over rows 15..1200,
-beside the paper's raw method on the same rows. Frames: PX4 local NED for the drone; the mocap lab frame
-(z down) for the truth; the estimate is moved to the lab frame with the mocap drone position at row 15,
-exactly as the paper's plotting script did.
+beside the paper's raw method on the same rows. Rows where the mocap truth itself is wrong (the robot's tag off
+its set-up height by more than 0.1 m: flight.truth_glitch_rows) are left out of every method's metrics and of the
+other-flight fits; the JSON's ``all_rows`` keeps the numbers over every row. Frames: PX4 local NED for the drone;
+the mocap lab frame (z down) for the truth; the estimate is moved to the lab frame with the mocap drone position
+at row 15, exactly as the paper's plotting script did.
 
 Calibration of the reported flight comes from the characterization data (CH5 static placements) or from
 the OTHER flight (its measured-vs-mocap AoA and range), never from the flight itself. With the other flight,
