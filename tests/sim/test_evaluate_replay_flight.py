@@ -193,10 +193,14 @@ def test_json_output_and_figures(tmp_path):
     assert doc["selection"]["fitted_on"] == A.name
     assert set(doc["selection"]) >= {"aoa_jitter", "aoa_jitter_gain", "aoa_jitter_offset_rad"}
     assert doc["tracker"]["rms_m"] < doc["variants"]["none"]["rms_m"]
+    # B's 14 lost-truth rows: out of the metrics, kept in all_rows (one of them is the tracker's worst y over every row)
+    assert doc["truth_glitch_rows"] == 14 and doc["tracker"]["rows"] == doc["all_rows"]["tracker"]["rows"] - 14
+    assert doc["all_rows"]["tracker"]["max_y_m"] > doc["tracker"]["max_y_m"] + 0.1
     pngs = sorted(x.name for x in tmp_path.glob("fig*.png"))
     assert len(pngs) == 6 and pngs[0].startswith("fig25")
     report = (tmp_path / "report.md").read_text()
     assert "| tracker | other-flight |" in report and "| paper raw | other-flight |" in report
+    assert "left out of every metric below: 14" in report and "Over every row" in report
     assert doc["run_dir"] == str(tmp_path)
     # the goals judged against the CALIBRATED raw method (issue 16): the same constants the tracker gets
     assert doc["goals"]["worst_axis_m"]["limit"] == pytest.approx(rf.worst_axis(doc["paper_raw_calibrated"]))
