@@ -236,6 +236,17 @@ def test_a_target_that_stops_is_met_by_braking_sooner():
     assert abs(_follow_a_slow_vehicle(make_controller("uwbf", cfg(**both)))) < 0.05
 
 
+def test_uwbf_real_s_stop_braking_keeps_more_distance_after_a_dead_stop():
+    """The preset's close_kp / close_from_m on the hand-made stop: more distance kept, the follow unchanged."""
+    real = load_preset("uwbf-real")
+    assert real.close_kp and real.close_from_m is not None
+    base = dict(ki=0.0, radial_ki=1.0)
+    plain = _stop_dip(make_controller("uwbf", cfg(**base)))
+    braked = dict(base, close_kp=real.close_kp, close_from_m=real.close_from_m)
+    assert _stop_dip(make_controller("uwbf", cfg(**braked))) > plain + 0.03
+    assert abs(_follow_a_slow_vehicle(make_controller("uwbf", cfg(**braked)))) < 0.05
+
+
 def test_feed_forward_toward_the_target_is_gone_ff_fade_m_inside_the_following_distance():
     """The target drives away at 1 m/s with the drone 0.1 m inside the wanted 1.5 m: by default the feed-forward
     fades over the whole way to min_distance_m (a little is gone); with ff_fade_m 0.1 all of it is gone."""
