@@ -34,6 +34,16 @@ class EstimateError:
             sign = 1.0 if self._rng.random() < 0.5 else -1.0
             self._mu = [sign * m for m in self._mu]
         self._bias = list(self._mu)  # x, y, z (m), yaw (rad): the error the controller flies on
+        # the in-flight heading offset (px4-sitl): drawn per vehicle, approached from lift-off (see _advance_bias)
+        self._yaw_off_target: float | None = None
+        self._yaw_off = 0.0  # rad, the part of _bias[3] that is the offset so far
+        if self._gps and (p.gps_yaw_offset_sigma_rad > 0.0 or p.gps_yaw_offset_mean_rad != 0.0):
+            # from a child of the vehicle's generator, so that every other draw of the vehicle stays as it was
+            try:
+                g = self._rng.spawn(1)[0]
+            except (AttributeError, TypeError, ValueError):  # a generator without a seed sequence
+                g = self._rng
+            self._yaw_off_target = p.gps_yaw_offset_mean_rad + p.gps_yaw_offset_sigma_rad * float(g.standard_normal())
         self._verr = [0.0, 0.0]  # horizontal velocity-estimate error (m/s), flown on
         self._verr_on = self._gps and any(float(v) > 0.0 for v in p.gps_velocity_sigma_m_s)
         self._walk_last = (False, False, False, False)
@@ -134,11 +144,14 @@ class EstimateError:
             return
         p = self.vehicle_params
         tw, tr = p.gps_walk_tau_s, p.gps_rate_tau_s
-        # stationary std of the leaky integral b' = r - b/tw of r (GM, tau tr, std sr): sr * tw * sqrt(tr/(tw+tr))
-        k = 1.0 / (tw * math.sqrt(tr / (tw + tr)))
+        twy = p.gps_yaw_walk_tau_s if p.gps_yaw_walk_tau_s > 0.0 else tw  # the heading's own (px4-sitl)
+        tws = (tw, tw, tw, twy)
         walk = self._walk_axes()
-        sr = [s_ * k if w else 0.0 for s_, w in zip((*p.gps_position_sigma_m, p.gps_yaw_sigma_rad), walk)]
+        # stationary std of the leaky integral b' = r - b/tw of r (GM, tau tr, std sr): sr * tw * sqrt(tr/(tw+tr))
+        sr = [s_ * (1.0 / (tw_ * math.sqrt(tr / (tw_ + tr)))) if w else 0.0
+              for s_, w, tw_ in zip((*p.gps_position_sigma_m, p.gps_yaw_sigma_rad), walk, tws)]
         b, r, mu = self._bias, self._bias_rate, self._mu
+        off = self._yaw_off_target if walk[3] else None
         while h_total > 1e-12:
             h = min(h_total, 0.05)
             phi = math.exp(-h / tr)
@@ -146,7 +159,14 @@ class EstimateError:
             n = self._normals(4)
             for i in range(4):
                 r[i] = r[i] * phi + sr[i] * q * n[i]
-                b[i] += (r[i] - (b[i] - mu[i]) / tw) * h
+                b[i] += (r[i] - (b[i] - mu[i]) / tws[i]) * h
+            if off is not None and self._phase == AIR:
+                # the offset approaches its target from lift-off; the walk's mean and the walk move with it, so the
+                # heading error is the walk about its mean plus off * (1 - exp(-(t - t_lift-off) / tau))
+                d = (off - self._yaw_off) * -math.expm1(-h / p.gps_yaw_offset_tau_s)
+                self._yaw_off += d
+                mu[3] += d
+                b[3] += d
             h_total -= h
         self._bias_t = t
 

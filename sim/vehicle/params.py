@@ -138,6 +138,14 @@ class VehicleParams:
     # a horizontal velocity-estimate error the controller flies on (Gauss-Markov, std north/east, correlation time)
     gps_velocity_sigma_m_s: tuple[float, float] = (0.0, 0.0)
     gps_velocity_tau_s: float = 3.0
+    # the heading walk's own correlation time (s); 0: the shared gps_walk_tau_s (the "gps" grade)
+    gps_yaw_walk_tau_s: float = 0.0
+    # a per-vehicle (per-seed) in-flight heading offset (PX4 SITL: EKF2 re-learns the magnetic declination in the
+    # air): drawn once, N(mean, sigma) rad, and approached from lift-off with gps_yaw_offset_tau_s; off at sigma 0
+    # and mean 0 (the "gps" grade: no draw, nothing changes)
+    gps_yaw_offset_mean_rad: float = 0.0
+    gps_yaw_offset_sigma_rad: float = 0.0
+    gps_yaw_offset_tau_s: float = 20.0
 
     # --- take-off stall (PX4 SITL): with this probability per take-off, once the estimated height reaches
     # takeoff_stall_height_m the height estimate jumps up by takeoff_stall_bias_m (it then recovers with the walk)
@@ -179,7 +187,7 @@ class VehicleParams:
             ):
                 if any(float(x) < 0 for x in vals):
                     raise ValueError(f"vehicle.{f.name}: {v!r} must not be negative")
-        for name in ("pitch_tau_s", "roll_tau_s", "z_tau_up_s", "z_tau_down_s", "z_tau_end_climb_s", "yaw_rate_tau_s", "gps_walk_tau_s", "gps_rate_tau_s", "gps_velocity_tau_s",
+        for name in ("pitch_tau_s", "roll_tau_s", "z_tau_up_s", "z_tau_down_s", "z_tau_end_climb_s", "yaw_rate_tau_s", "gps_walk_tau_s", "gps_rate_tau_s", "gps_velocity_tau_s", "gps_yaw_offset_tau_s",
                      "gust_tau_s", "battery_endurance_s", "accel_gain"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"vehicle.{name}: must be > 0")

@@ -9,7 +9,8 @@ import math
 
 from sim.vehicle.px4_sitl_grade import PX4_SITL_VEHICLE
 
-__all__ = ["PX4_SITL_VEHICLE", "error_stats", "export_ulog", "fit_px4_sih", "main", "replay_errors"]
+__all__ = ["PX4_SITL_VEHICLE", "error_stats", "export_ulog", "fit_heading", "fit_px4_sih", "main", "replay_errors",
+           "simulate_heading", "stall_count"]
 
 # ---------------------------------------------------------------------------------------------------------------
 # the fit: estimate - truth statistics of a real SITL session (pure functions on arrays; the CLI reads the CSVs)
@@ -189,6 +190,212 @@ def fit_export(prefix, frame: str = "sih") -> dict:
     return session_errors(est, truth, {"ground": (max(float(truth["t"][0]), float(est["t"][0])) + 1.0, t_up - 1.0), "air": (t_up + 10.0, t_down - 10.0)})
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# the heading estimate: its walk and its per-session in-flight offset (gps_yaw_* of PX4_SITL_VEHICLE)
+
+# take-offs known without traces (README): the reference's three follows (2 stalled) and data/px4-sih (none)
+UNTRACED_TAKEOFFS = (2, 4)
+# a follow that began later than this after the start stalled (unstalled 8.2-11.0 s, stalled 14.4-25.3 s: run-1..15)
+STALL_FOLLOW_START_S = 13.0
+
+
+def heading_trace(prefix) -> dict:
+    """An exported run's heading error (estimate - truth, rad, wrapped; frame-independent) on the time since
+    lift-off (s; SIH's truth above 0.1 m), with the landing (truth below 0.3 m for the last time) as ``t_down``."""
+    import numpy as np
+
+    a = {k: np.genfromtxt(f"{prefix}_{k}.csv", delimiter=",", names=True) for k in ("estimate", "truth")}
+    e, s = a["estimate"], a["truth"]
+    up = np.nonzero(s["z_m"] < -0.1)[0]
+    if len(up) == 0:
+        raise ValueError(f"{prefix}: the vehicle never took off")
+    t_up = float(s["time_boot_s"][up[0]])
+    t_down = float(s["time_boot_s"][np.nonzero(s["z_m"] < -0.3)[0][-1]])
+    yaw_true = np.interp(e["time_boot_s"], s["time_boot_s"], np.unwrap(s["heading_rad"]))
+    err = (np.unwrap(e["heading_rad"]) - yaw_true + math.pi) % (2 * math.pi) - math.pi
+    return {"t": np.asarray(e["time_boot_s"], float) - t_up, "err": err, "t_down": t_down - t_up}
+
+
+def heading_window_stats(tr: dict, margin_s: float = 10.0) -> dict:
+    """``error_stats`` of a heading trace in the air, ``margin_s`` after lift-off to ``margin_s`` before landing."""
+    sel = (tr["t"] >= margin_s) & (tr["t"] < tr["t_down"] - margin_s)
+    return error_stats(tr["t"][sel], tr["err"][sel])
+
+
+def fit_offset_tau(traces, taus_s=None, margin_s: float = 10.0) -> tuple[float, list]:
+    """The common time constant (s) of the in-flight offset, least squares over the runs of
+    err(t) = O_run (1 - exp(-t / tau)) from lift-off to ``margin_s`` before landing (O_run free per run), on a grid
+    (1-60 s); returns (tau, the per-run O at it, rad)."""
+    import numpy as np
+
+    grid = np.arange(1.0, 60.01, 0.5) if taus_s is None else np.asarray(taus_s, float)
+    best = (math.inf, float("nan"), [])
+    for tau in grid:
+        sse, offs = 0.0, []
+        for tr in traces:
+            sel = (tr["t"] >= 0.0) & (tr["t"] < tr["t_down"] - margin_s)
+            g = -np.expm1(-tr["t"][sel] / tau)
+            e = tr["err"][sel]
+            o = float(g @ e / (g @ g))
+            offs.append(o)
+            sse += float(np.sum((e - o * g) ** 2))
+        if sse < best[0]:
+            best = (sse, float(tau), offs)
+    return best[1], best[2]
+
+
+def simulate_heading(n_runs: int, durations_s, sigma_rad: float, walk_tau_s: float, offset_mean_rad: float,
+                     offset_sigma_rad: float, offset_tau_s: float, rate_tau_s: float = 1.0, seed: int = 0,
+                     dt_s: float = 0.05) -> list:
+    """The model's heading error (sim/vehicle/estimate.py's yaw axis: a leaky integral of a Gauss-Markov rate,
+    stationary std ``sigma_rad``, plus the offset approached from lift-off) for ``n_runs`` flights of the given
+    durations (cycled), as heading traces (t from lift-off, s). Vectorised over the runs; the walk starts
+    stationary 20 s before lift-off."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    durs = np.resize(np.asarray(durations_s, float), n_runs)
+    tw, tr = float(walk_tau_s), float(rate_tau_s)
+    sr = sigma_rad / (tw * math.sqrt(tr / (tw + tr)))
+    phi = math.exp(-dt_s / tr)
+    q = math.sqrt(1.0 - phi * phi)
+    # stationary start: rate ~ N(0, sr), walk ~ N(0, sigma) (their small correlation ignored; 20 s burn-in)
+    r = sr * rng.standard_normal(n_runs)
+    b = sigma_rad * rng.standard_normal(n_runs)
+    target = offset_mean_rad + offset_sigma_rad * rng.standard_normal(n_runs)
+    steps = int(round((float(durs.max()) + 20.0) / dt_s))
+    t = np.arange(steps) * dt_s - 20.0
+    out = np.empty((steps, n_runs))
+    for k in range(steps):
+        r = r * phi + sr * q * rng.standard_normal(n_runs)
+        b = b + (r - b / tw) * dt_s
+        out[k] = b
+    g = np.where(t > 0.0, -np.expm1(-np.maximum(t, 0.0) / offset_tau_s), 0.0)
+    keep = t >= -20.0
+    return [{"t": t[keep], "err": out[keep, i] + target[i] * g[keep], "t_down": float(durs[i])} for i in range(n_runs)]
+
+
+SF_LAGS_S = (2.0, 5.0, 10.0, 20.0, 30.0)
+
+
+def structure_function(traces, lags_s=SF_LAGS_S, margin_s: float = 10.0) -> list:
+    """sqrt(E[(e(t + L) - e(t))^2] / 2) (rad) of heading traces in the air, pooled over the runs, per lag L (s): the
+    walk's std at long lags, blind to a constant per-run offset (no window mean is removed)."""
+    import numpy as np
+
+    out = []
+    for lag in lags_s:
+        acc = []
+        for tr in traces:
+            sel = (tr["t"] >= margin_s) & (tr["t"] < tr["t_down"] - margin_s)
+            e = tr["err"][sel]
+            k = int(round(lag / float(np.median(np.diff(tr["t"][sel])))))
+            if 0 < k < len(e):
+                acc.append((e[k:] - e[:-k]) ** 2)
+        if not acc:
+            raise ValueError(f"no flight is longer than the lag {lag} s")
+        out.append(math.sqrt(float(np.mean(np.concatenate(acc))) / 2.0))
+    return out
+
+
+def heading_moments(traces, margin_s: float = 10.0) -> dict:
+    """What the heading fit matches (rad, s): the mean and the std (ddof 1) of the per-run in-air means, the
+    structure function at SF_LAGS_S, and (for the record) the RMS of all in-air errors and the per-run stats."""
+    import numpy as np
+
+    st = [heading_window_stats(tr, margin_s) for tr in traces]
+    m = np.array([x["mean"] for x in st])
+    return {"mean_of_means": float(m.mean()), "std_of_means": float(m.std(ddof=1)),
+            "sf_rad": structure_function(traces, margin_s=margin_s),
+            "rms": float(np.sqrt(np.mean([x["rms"] ** 2 for x in st]))), "runs": st}
+
+
+def fit_heading(traces, n_sim: int = 300, seed: int = 0, margin_s: float = 10.0, walk_taus_s=None) -> dict:
+    """The px4-sitl heading values fitted to real heading traces (rad, s):
+    1. the offset's time constant by least squares (``fit_offset_tau``);
+    2. the walk's correlation time and std from the structure function (``structure_function``, blind to a
+       per-run offset): the model's, simulated (``simulate_heading``, the same flight durations and windows) at
+       unit std on a grid of times, fitted in log to the real one (the std a common scale);
+    3. the offset's mean and std from the per-run in-air means, less what the walk alone spreads them (simulated),
+       divided by the mean of (1 - exp(-t / tau)) over the window.
+    Returns the values, the real moments and the fitted model's (simulated, seed ``seed``)."""
+    import numpy as np
+
+    real = heading_moments(traces, margin_s)
+    tau_o, offs = fit_offset_tau(traces, margin_s=margin_s)
+    durs = [tr["t_down"] for tr in traces]
+    lr = np.log(real["sf_rad"])
+    best = (math.inf, 0.0, 0.0)
+    for tw in (np.arange(2.0, 60.01, 1.0) if walk_taus_s is None else walk_taus_s):
+        unit = np.log(structure_function(simulate_heading(n_sim, durs, 1.0, float(tw), 0.0, 0.0, tau_o, seed=seed), margin_s=margin_s))
+        ls = float(np.mean(lr - unit))
+        res = float(np.sum((lr - unit - ls) ** 2))
+        if res < best[0]:
+            best = (res, float(tw), math.exp(ls))
+    _, tw, sig = best
+    walk_only = heading_moments(simulate_heading(n_sim, durs, sig, tw, 0.0, 0.0, tau_o, seed=seed), margin_s)
+    gbar = float(np.mean([np.mean(-np.expm1(-tr["t"][(tr["t"] >= margin_s) & (tr["t"] < tr["t_down"] - margin_s)] / tau_o))
+                          for tr in traces]))
+    var_o = real["std_of_means"] ** 2 - walk_only["std_of_means"] ** 2
+    v = {"sigma_rad": sig, "walk_tau_s": tw, "offset_mean_rad": real["mean_of_means"] / gbar,
+         "offset_sigma_rad": math.sqrt(max(var_o, 0.0)) / gbar, "offset_tau_s": tau_o}
+    model = heading_moments(simulate_heading(n_sim, durs, v["sigma_rad"], tw, v["offset_mean_rad"], v["offset_sigma_rad"],
+                                             tau_o, seed=seed), margin_s)
+    return {**v, "offsets_rad": offs, "walk_only_std_of_means_rad": walk_only["std_of_means"], "real": real, "model": model}
+
+
+def stall_count(metrics_paths, threshold_s: float = STALL_FOLLOW_START_S) -> tuple[int, int, list]:
+    """Take-off stalls among runs (their run metrics.json): a follow that began after ``threshold_s``.
+    Returns (stalled, runs, per-run follow start s)."""
+    import json
+
+    starts = []
+    for path in metrics_paths:
+        with open(path) as f:
+            starts.append(float(json.load(f)["summary"]["follow_start_s"]["mean"]))
+    return sum(s > threshold_s for s in starts), len(starts), starts
+
+
+def _print_heading_fit(prefixes: list[str], as_json: bool) -> int:
+    import json
+    import sys
+    from pathlib import Path
+
+    try:
+        traces = [heading_trace(p) for p in prefixes]
+        fit = fit_heading(traces)
+        stalls = stall_count([f"{p}_metrics.json" for p in prefixes if Path(f"{p}_metrics.json").exists()])
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"python -m sim.vehicle.px4_sitl --fit-heading: {exc}", file=sys.stderr)
+        return 2
+    k, n, starts = stalls
+    ku, nu = UNTRACED_TAKEOFFS
+    if as_json:
+        print(json.dumps({"heading": {k_: v for k_, v in fit.items()}, "runs": prefixes,
+                          "stalls": {"traced": [k, n], "untraced": [ku, nu], "follow_start_s": starts,
+                                     "prob": (k + ku) / (n + nu)}}, indent=1))
+        return 0
+    d = math.degrees
+    print(f"heading estimate - truth in the air (10 s after lift-off to 10 s before landing), {len(prefixes)} runs")
+    for p, st, o in zip(prefixes, fit["real"]["runs"], fit["offsets_rad"]):
+        print(f"  {Path(p).name}: mean {d(st['mean']):+5.1f} deg, std {d(st['std']):4.1f} deg, 1/e {st['tau_s']:5.1f} s, "
+              f"fitted offset {d(o):+5.1f} deg")
+    r, m = fit["real"], fit["model"]
+    print("  real / fitted model: mean of the run means {:+.2f} / {:+.2f} deg, their std {:.2f} / {:.2f} deg (the walk "
+          "alone {:.2f}), RMS in the air {:.2f} / {:.2f} deg".format(
+              d(r["mean_of_means"]), d(m["mean_of_means"]), d(r["std_of_means"]), d(m["std_of_means"]),
+              d(fit["walk_only_std_of_means_rad"]), d(r["rms"]), d(m["rms"])))
+    print("  structure function sqrt(D/2) at " + ", ".join(f"{x:g}" for x in SF_LAGS_S) + " s: real "
+          + " ".join(f"{d(x):.2f}" for x in r["sf_rad"]) + ", model " + " ".join(f"{d(x):.2f}" for x in m["sf_rad"]) + " deg")
+    print(f"  fit: gps_yaw_sigma_rad {fit['sigma_rad']:.4f} ({d(fit['sigma_rad']):.2f} deg), gps_yaw_walk_tau_s "
+          f"{fit['walk_tau_s']:.1f}, gps_yaw_offset_mean_rad {fit['offset_mean_rad']:+.4f} ({d(fit['offset_mean_rad']):+.2f} deg), "
+          f"gps_yaw_offset_sigma_rad {fit['offset_sigma_rad']:.4f} ({d(fit['offset_sigma_rad']):.2f} deg), "
+          f"gps_yaw_offset_tau_s {fit['offset_tau_s']:.1f}")
+    print(f"take-off stalls (follow start > {STALL_FOLLOW_START_S:.0f} s): {k} of {n} traced runs; with the {nu} untraced "
+          f"take-offs ({ku} stalled): {k + ku} of {n + nu}, takeoff_stall_prob {(k + ku) / (n + nu):.3f}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m sim.vehicle.px4_sitl --fit DIR`: the estimate-error statistics of a real SITL session."""
     import argparse
@@ -204,7 +411,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--export", metavar="ULOG", default=None, help="instead: write a flight log's estimate and ground truth as CSV (25 Hz) into --out")
     ap.add_argument("--out", default="data/px4-sitl", help="--export: the folder (default data/px4-sitl)")
     ap.add_argument("--prefix", default=None, help="--export: file name prefix (default: the log's name)")
+    ap.add_argument("--fit-heading", metavar="PREFIX", nargs="+", default=None,
+                    help="instead: fit the heading-estimate walk and in-flight offset (gps_yaw_*) and count the take-off "
+                         "stalls over exported runs (data/px4-sitl/run-1 ... run-15)")
     a = ap.parse_args(argv)
+    if a.fit_heading is not None:
+        return _print_heading_fit(a.fit_heading, a.json)
     if a.export is not None:
         from sim.vehicle.ulog import UlogError
 

@@ -12,7 +12,9 @@ quadrotor, airframe 10040, simulated GPS / baro / magnetometer, default paramete
 - the horizontal estimate wanders by 0.11-0.20 m (std) with a 2-4 s correlation time;
 - the horizontal velocity estimate is off by 0.17-0.30 m/s, correlated over about 3 s, and PX4's velocity
   loop flies on it: the scatter of the true velocity response to a setpoint;
-- the take-off stall: in most take-offs (7 of 10) the true climb stalled for about 10 s while the estimate
+- the heading estimate walks (4 deg over 16 s) and takes a per-session offset in the air (EKF2 re-learns the
+  magnetic declination after lift-off: N(+1.9, 2.7) deg, reached with 8 s);
+- the take-off stall: in most take-offs (12 of 19) the true climb stalled for about 10 s while the estimate
   read 1.6-1.8 m, 0.5-0.7 m above the truth, so following began about 10 s later and lower.
 
 Fitted on data/px4-sitl/ (see its README: which runs, the fit script ``python -m sim.vehicle.px4_sitl
@@ -40,22 +42,35 @@ PX4_SITL_VEHICLE: dict = {
     # the true height error is the estimate's error): the larger walk gives the true height error of the fit
     # runs (0.39 m against 0.30 m at sigma 0.30, seeds 1-20), at the price of an estimate error 0.1 m too large
     "gps_position_sigma_m": (0.115, 0.16, 0.39),
-    # the heading estimate (frame-independent): estimate - truth in the air 4.5 / 5.8 / 3.9 / 4.7 / 2.9 / 2.7 deg RMS
-    # (run-1..6), 4.2 deg over the six, correlated over 4-18 s; the gps grade's 6.2 deg (a 12 s hover) was too much
-    # for these follows: at 1.5 m it turns the relative position by 0.16 m instead of 0.11 m
-    "gps_yaw_sigma_rad": 0.0733,
+    # the heading estimate (frame-independent), fitted on run-1..15 (`python -m sim.vehicle.px4_sitl --fit-heading
+    # data/px4-sitl/run-1 ... run-15`): in the air (10 s after lift-off to 10 s before landing) 5.1 deg RMS over
+    # the 15 runs, a slow walk plus a per-session offset. The offset is EKF2's: its 3-D magnetometer fusion learns
+    # the earth field in the air, and the learned declination shifts the heading (runs 11, 12, 14: +6.4..+7.6 deg,
+    # the heading error's mean within 0.8 deg). Per-run means -2.5..+8.4 deg (mean +1.85, std 3.58; on the ground
+    # 0.0 +- 0.3 deg); the walk from the structure function sqrt(D/2) (blind to an offset: 1.1 / 1.9 / 2.4 / 3.1 /
+    # 3.8 deg at 2 / 5 / 10 / 20 / 30 s): 4.1 deg over 16 s (the earlier shared 4.5 s was too fast: 1/e times about
+    # zero 5-22 s); the offset: mean +1.9, std 2.7 deg (the run means' spread less the walk's 2.4 deg), approached
+    # from lift-off with 8 s (least squares over the runs). Model: 5.1 deg RMS in the air, run means' std 3.5 deg
+    "gps_yaw_sigma_rad": 0.0711,
+    "gps_yaw_walk_tau_s": 16.0,
+    "gps_yaw_offset_mean_rad": 0.0333,
+    "gps_yaw_offset_sigma_rad": 0.0474,
+    "gps_yaw_offset_tau_s": 8.0,
     "gps_walk_tau_s": 4.5,
     "gps_rate_tau_s": 1.0,
     # the velocity estimate's own error (beyond the walk's rate, about 0.1 m/s): vx 0.17 / 0.18 / 0.18, vy 0.29 /
     # 0.26 / 0.23 m/s total (px4-sih, run-5, run-6), 2.0-3.1 s
     "gps_velocity_sigma_m_s": (0.2, 0.2),
     "gps_velocity_tau_s": 3.0,
-    # the take-off stall: 7 of the 10 real take-offs known stalled (3 follows of shared/reference/px4-sitl-build.md:
-    # 2; the data/px4-sih session: 0; data/px4-sitl run-1..6: 5, all but run-1), the true climb held below 1.5 m
-    # for 8.4-12.5 s (mean 10.6) with the estimate reading 1.6-1.8 m, 0.5-0.7 m above the truth (estimate frame).
-    # takeoff_stall_s is effective: 12 s gives the real stalled follows' start (14.4-23.2 s, mean 18.8 over the 7;
-    # the model's stalled take-offs began following 17.0 s in at 10 s, seeds 1-20)
-    "takeoff_stall_prob": 0.7,
+    # the take-off stall: 12 of the 19 real take-offs known stalled (3 follows of shared/reference/px4-sitl-build.md:
+    # 2; the data/px4-sih session: 0; data/px4-sitl run-1..15: 10, a follow start above 13 s: runs 2-6, 8-10, 13,
+    # 15; `--fit-heading` counts them), the true climb held below 1.5 m for 8.4-12.5 s (mean 10.6, run-2..6) with
+    # the estimate reading 1.6-1.8 m, 0.5-0.7 m above the truth (estimate frame).
+    # takeoff_stall_s is effective: 12 s gave the real stalled follows' start (14.4-23.2 s, mean 18.8 over the 7 of
+    # run-2..6, 8, 9; the model's stalled take-offs began following 17.0 s in at 10 s, seeds 1-20). Not refitted on
+    # run-1..15 (stalled starts 14.4-25.3 s, mean 19.7): the model's (seeds 1-20, follow start > 13 s) 17.9 at 12 s,
+    # 18.6 at 14 s (only the longest stalls move); all starts 13.8 / 14.2 s against the real 16.3
+    "takeoff_stall_prob": 0.63,
     "takeoff_stall_height_m": 1.2,
     "takeoff_stall_bias_m": 0.45,
     "takeoff_stall_climb_m_s": 0.03,
