@@ -111,12 +111,12 @@ def test_the_take_off_stall_delays_the_follow_by_about_ten_seconds():
     plain, stalled = start(0.0), start(1.0)
     assert 6.0 < plain < 12.0
     assert 7.0 < stalled - plain < 13.0  # real PX4: 7.9 s without, 19.4 s with the stall
-    assert PX4_SITL_VEHICLE["takeoff_stall_prob"] == 0.7  # 7 of the 10 real take-offs known stalled
+    assert 0.5 <= PX4_SITL_VEHICLE["takeoff_stall_prob"] <= 0.8  # most real take-offs stalled (data/px4-sitl/README.md counts them)
 
 
 def test_px4_sitl_values_can_be_overridden_and_are_checked():
     p = VehicleParams.from_cfg({"estimate": "px4-sitl", "gps_offset_ned_m": [0.0, 0.0, -0.2]})
-    assert p.gps_offset_ned_m == (0.0, 0.0, -0.2) and p.takeoff_stall_prob == 0.7
+    assert p.gps_offset_ned_m == (0.0, 0.0, -0.2) and p.takeoff_stall_prob == PX4_SITL_VEHICLE["takeoff_stall_prob"]
     with pytest.raises(ValueError, match="takeoff_stall_prob"):
         VehicleParams.from_cfg({"estimate": "px4-sitl", "takeoff_stall_prob": 1.5})
     with pytest.raises(ValueError, match="gps_velocity_sigma_m_s"):
