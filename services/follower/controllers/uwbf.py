@@ -21,7 +21,7 @@ Each UWB sample updates the tracker (services.follower.tracker) with the vehicle
                    to ``radial_integral_limit_m_s``, never reset: the line of sight does not turn with the
                    target's path) make up PX4's velocity deficit (the SIH-calibrated vehicle reaches ~70 % of a
                    commanded speed before its slow integral: shared/reference/px4-sih-response.md);
-* a target that stops (issue 16, all off by default; uwbf-real sets them): inside the following distance the
+* a target that stops (issue 16, all off by default; uwbf-real sets close_kp, close_from_m): inside the following distance the
                    radial error gets an extra gain ``close_kp`` beyond ``close_from_m``, the feed-forward toward the
                    target is gone ``ff_fade_m`` inside it, and the radial integral's pull toward the target is
                    dropped once the measured range is ``radial_release_m`` inside it (PX4 takes ~0.6 s to stop the
