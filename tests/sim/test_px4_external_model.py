@@ -44,10 +44,12 @@ def test_the_height_estimate_walks_as_on_real_px4_in_the_estimates_frame(stats):
     assert abs(real_mean) < 0.1
     for r in runs:
         assert r["air"]["z_m"]["mean"] == pytest.approx(real_mean, abs=0.15)
-    # in the air it wanders by about as much (std is frame-independent: 0.33 m in data/px4-sih, 0.26 / 0.33 in
-    # run-5 / run-6; the model's effective 0.39 m walk, px4_sitl_grade.py, is within 40 %) and as slowly (4-7 s)
-    assert 0.6 < _mean(runs, "air", "z_m", "std") / real["air"]["z_m"]["std"] < 1.4
-    assert 0.6 < _mean(runs, "air", "z_m", "std") / float(np.mean([e["air"]["z_m"]["std"] for e in ef])) < 1.4
+    # in the air it wanders more than the estimate does (std is frame-independent: 0.33 m in data/px4-sih, 0.26 /
+    # 0.33 in run-5 / run-6): the model's walk is an EFFECTIVE 0.48 m (px4_sitl_grade.py: it stands for the true
+    # height's wander, 0.46 m RMS over run-10..21, which the estimate sees only in part), so larger but not twice
+    # as large; as slowly (4-7 s)
+    assert 1.1 < _mean(runs, "air", "z_m", "std") / real["air"]["z_m"]["std"] < 1.8
+    assert 1.1 < _mean(runs, "air", "z_m", "std") / float(np.mean([e["air"]["z_m"]["std"] for e in ef])) < 1.8
     assert 2.0 < _mean(runs, "air", "z_m", "tau_s") < 10.0
 
 

@@ -118,9 +118,11 @@ def test_simulate_heading_is_the_models_yaw_walk():
     # the fit's vectorised process has the model's statistics (same std, same correlation time)
     p = _px4(gps_yaw_offset_sigma_rad=0.0, gps_yaw_offset_mean_rad=0.0)
     model = _ground_errors(p, 1500.0)[:, 1]
-    sim = simulate_heading(1, [1500.0], p.gps_yaw_sigma_rad, p.gps_yaw_walk_tau_s, 0.0, 0.0, 8.0, seed=3)[0]["err"]
-    assert float(np.std(sim)) == pytest.approx(float(np.std(model)), rel=0.35)
-    assert _one_over_e_s(sim, 0.05) == pytest.approx(_one_over_e_s(model, 0.05), rel=0.5)
+    # 8 simulated flights averaged: with a 24 s walk one 1500 s trace holds only ~60 correlation times, and its
+    # 1/e time alone scatters 13-33 s
+    sims = [tr["err"] for tr in simulate_heading(8, [1500.0], p.gps_yaw_sigma_rad, p.gps_yaw_walk_tau_s, 0.0, 0.0, 8.0, seed=3)]
+    assert float(np.mean([np.std(x) for x in sims])) == pytest.approx(float(np.std(model)), rel=0.35)
+    assert float(np.mean([_one_over_e_s(x, 0.05) for x in sims])) == pytest.approx(_one_over_e_s(model, 0.05), rel=0.5)
 
 
 def test_the_heading_fit_recovers_known_values():
@@ -160,10 +162,11 @@ def test_stall_count(tmp_path):
     assert stall_count(paths) == (2, 4, [8.2, 16.8, 25.3, 11.0])
 
 
-@pytest.mark.skipif(not (DATA / "run-15_estimate.csv").exists(), reason="no data/px4-sitl run-1..15")
+@pytest.mark.skipif(not (DATA / "run-21_estimate.csv").exists(), reason="no data/px4-sitl run-1..21")
 def test_fit_heading_cli_reproduces_the_grade_values(capsys):
-    prefixes = [str(DATA / f"run-{n}") for n in range(1, 16)]
-    tr = heading_trace(prefixes[11])  # run-12: the +8 deg offset run
+    # the heading values: fitted on run-10..21 (the build of the later runs; px4_sitl_grade.py says why)
+    prefixes = [str(DATA / f"run-{n}") for n in range(10, 22)]
+    tr = heading_trace(prefixes[2])  # run-12: the +8 deg offset run
     assert 80.0 < tr["t_down"] < 100.0 and math.degrees(float(np.mean(tr["err"][tr["t"] > 20.0]))) > 5.0
     assert main(["--fit-heading", *prefixes, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -172,8 +175,13 @@ def test_fit_heading_cli_reproduces_the_grade_values(capsys):
                        ("offset_mean_rad", "gps_yaw_offset_mean_rad"), ("offset_sigma_rad", "gps_yaw_offset_sigma_rad"),
                        ("offset_tau_s", "gps_yaw_offset_tau_s")):
         assert h[key] == pytest.approx(PX4_SITL_VEHICLE[grade], rel=0.01, abs=1e-4), key
-    assert out["stalls"]["traced"] == [10, 15]
-    assert round(out["stalls"]["prob"], 2) == PX4_SITL_VEHICLE["takeoff_stall_prob"]
+    # the stall share: over all 21 traced runs and the 4 untraced take-offs, equally weighted, 14 of 25; the grade's
+    # p is effective and larger (not every model stall delays the follow past 13 s: px4_sitl_grade.py)
+    assert main(["--fit-heading", *[str(DATA / f"run-{n}") for n in range(1, 22)], "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["stalls"]["traced"] == [12, 21]
+    assert round(out["stalls"]["prob"], 2) == 0.56
+    assert out["stalls"]["prob"] < PX4_SITL_VEHICLE["takeoff_stall_prob"] < out["stalls"]["prob"] + 0.2
 
 
 def test_fit_heading_cli_names_a_missing_run(capsys):
