@@ -79,15 +79,15 @@ PX4_SITL_VEHICLE: dict = {
     # 15, 17, 20; `--fit-heading data/px4-sitl/run-1 ... run-21` counts them: 0.56; all builds weighted equally:
     # run-1..9 7 of 9, run-10..21 5 of 12, not a significant difference at these counts), the true climb held below
     # 1.5 m for 8.4-12.5 s (mean 10.6, run-2..6) with the estimate reading 1.6-1.8 m, 0.5-0.7 m above the truth.
-    # takeoff_stall_prob is EFFECTIVE (h19c): a stall delays the follow only if the height estimate does not read
-    # the take-off height anyway, and with the 0.48 m height walk about 0.7 of the model's stalls do (tuning seeds
-    # 1-20 + 1001-1020, follow start > 13 s, the tool's criterion: 15 of 40 at p 0.56, 17 at 0.63, 20 at 0.7).
+    # takeoff_stall_prob is EFFECTIVE (h19c): only about 0.7 of the model's stalls delay the follow past 13 s (tuning
+    # seeds 1-20 + 1001-1020, the tool's criterion: 15 of 40 at p 0.56, 17 at 0.63, 20 at 0.7; presumably not those
+    # where the 0.48 m height walk makes the estimate read the take-off height anyway, not checked).
     # 0.7 gives 0.50 of the take-offs (real 0.56) and a start to follow of 14.4 s (real run-5..21 14.8, run-10..21
     # 13.9; at 0.56: 12.9 s). Was 0.63 (12 of 19 counted, the 0.39 m walk)
     # takeoff_stall_s is effective: 12 s gave the real stalled follows' start (14.4-23.2 s, mean 18.8 over the 7 of
     # run-2..6, 8, 9; the model's stalled take-offs began following 17.0 s in at 10 s, seeds 1-20). Not refitted:
-    # real stalled starts over run-1..21 13.1-25.3 s (mean 19.5), the model's at 12 s (seeds 1-20 / 1001-1020) 18.8
-    # / 18.9 s
+    # real stalled starts over run-1..21 13.1-25.3 s (mean 19.5), the model's at 12 s (seeds 1-20 / 1001-1020, p 0.56)
+    # 18.8 / 18.9 s
     "takeoff_stall_prob": 0.7,
     "takeoff_stall_height_m": 1.2,
     "takeoff_stall_bias_m": 0.45,
