@@ -389,6 +389,13 @@ def main(argv: list[str] | None = None) -> int:
     from services.uwb_driver.calibration import Calibration, CalibrationError
 
     d = Path(args.dir)
+    for flag, value, ok, want in (("--accel-psd", args.accel_psd, args.accel_psd > 0, "> 0"),
+                                  ("--average-n", args.average_n, args.average_n >= 1, ">= 1"),
+                                  ("--aoa-bias-sigma-deg", args.aoa_bias_sigma_deg, args.aoa_bias_sigma_deg >= 0, ">= 0"),
+                                  ("--aoa-bias-tau-s", args.aoa_bias_tau_s, args.aoa_bias_tau_s > 0, "> 0")):
+        if not (ok and math.isfinite(value)):
+            print(f"uwbf replay-flight: {flag} {value}: must be {want}", file=sys.stderr)
+            return 2
     try:
         params = replace(REPLAY_TUNED_PARAMS, accel_psd_m2_s3=args.accel_psd, average_n=args.average_n,
                          aoa_bias_sigma_rad=math.radians(args.aoa_bias_sigma_deg), aoa_bias_tau_s=args.aoa_bias_tau_s)

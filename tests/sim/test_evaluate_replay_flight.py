@@ -286,10 +286,10 @@ def test_calibrated_raw_gets_the_same_jitter_correction(flights, selections):
 
 def test_aoa_bias_flags_reach_the_tracker_and_bad_values_exit_2(tmp_path):
     """--aoa-bias-sigma-deg / --aoa-bias-tau-s (the opt-in Gauss-Markov AoA bias state, issue 16): a bad value is
-    refused naming the tracker setting; a valid one changes the tracker's numbers (and not the raw methods')."""
-    for flag, val, name in (("--aoa-bias-sigma-deg", "-1", "aoa_bias_sigma_rad"), ("--aoa-bias-tau-s", "0", "aoa_bias_tau_s")):
+    refused naming the flag; a valid one changes the tracker's numbers (and not the raw methods')."""
+    for flag, val in (("--aoa-bias-sigma-deg", "-1"), ("--aoa-bias-tau-s", "0"), ("--accel-psd", "nan"), ("--average-n", "0")):
         p = subprocess.run(uwbf_cmd("replay-flight", str(A), "--no-figures", flag, val), cwd=REPO, capture_output=True, text=True, timeout=120)
-        assert p.returncode == 2 and name in p.stderr and "Traceback" not in p.stderr
+        assert p.returncode == 2 and flag in p.stderr and "Traceback" not in p.stderr, p.stderr
     docs = []
     for extra in ((), ("--aoa-bias-sigma-deg", "5", "--aoa-bias-tau-s", "3")):
         p = subprocess.run(uwbf_cmd("replay-flight", str(A), "--calibrate-from", str(B), "--no-select", "--json", "--no-figures", *extra),
