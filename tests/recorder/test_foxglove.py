@@ -169,12 +169,18 @@ def test_a_recorded_sim_run_has_every_channel_in_foxglove_s_subset(procs, router
     subs = [zsession.declare_subscriber(k, count) for k in ("uwbf/**", SIM_CLOCK)]
     recorder = procs.start(uwbf_cmd("record", str(path), "--connect", router))
     wait_for(lambda: _alive(zsession, "uwbf/*/alive/recorder"), timeout_s=20, what="the recorder")
-    # what the follower, the mocap bridge and an operator publish, once each (msgpack for one)
-    bus.publisher("vehicle/setpoint").put(VehicleSetpoint(stamp=0.1, vx_m_s=0.5, vy_m_s=0.0, z_m=-1.5))
-    bus.publisher("vehicle/vision").put(VehicleVision(stamp=0.1, x_m=0.0, y_m=0.0, z_m=-1.0, q=(1.0, 0.0, 0.0, 0.0)))
-    bus.publisher("follower/status").put(FollowerStatus(stamp=0.1, mode="follow", planar_range_m=2.0, target_cov_m2=(0.1, 0.0, 0.1)))
-    zsession.put("uwbf/uav1/follower/control", encode(FollowerControl(stamp=0.1, action="hold"), "msgpack"),
-                 encoding=zenoh.Encoding(encoding_for(FollowerControl, "msgpack")))
+    def publish_the_others():
+        # what the follower, the mocap bridge and an operator publish (msgpack for one). Sent before the world runs
+        # and again after it: a one-off sample lost on a loaded machine (seen once in a fresh-clone CI run: the
+        # operator's) must not decide the test, which is about what the recorder writes of each type it gets
+        bus.publisher("vehicle/setpoint").put(VehicleSetpoint(stamp=0.1, vx_m_s=0.5, vy_m_s=0.0, z_m=-1.5))
+        bus.publisher("vehicle/vision").put(VehicleVision(stamp=0.1, x_m=0.0, y_m=0.0, z_m=-1.0, q=(1.0, 0.0, 0.0, 0.0)))
+        bus.publisher("follower/status").put(FollowerStatus(stamp=0.1, mode="follow", planar_range_m=2.0, target_cov_m2=(0.1, 0.0, 0.1)))
+        zsession.put("uwbf/uav1/follower/control", encode(FollowerControl(stamp=0.1, action="hold"), "msgpack"),
+                     encoding=zenoh.Encoding(encoding_for(FollowerControl, "msgpack")),
+                     congestion_control=zenoh.CongestionControl.BLOCK)
+
+    publish_the_others()
     clock_seen = threading.Event()
     clock_sub = zsession.declare_subscriber(SIM_CLOCK, lambda s: clock_seen.set())
     world = procs.start(uwbf_cmd("sim-world", "--connect", router, "--scenario", "paper-sim", "--duration-s", "3", "--speed", "1", "--wait-follower-s", "0"))
@@ -183,6 +189,7 @@ def test_a_recorded_sim_run_has_every_channel_in_foxglove_s_subset(procs, router
     bus.publisher("vehicle/command").put(VehicleCommand(stamp=0.1, id=1, action="offboard"))  # the world answers: vehicle/event
     assert world.wait(60) == 0, world.stderr.read()
     wait_for(lambda: seen["event"] >= 1, timeout_s=30, what="the world's answer to the command")
+    publish_the_others()
     # The world publishes with congestion control DROP (a live stream), so under load the router may drop a few
     # samples to the slower recorder process that it still delivers to this fast in-process subscriber: wait until
     # the recorder has them all, or has settled (no new sample in 1 s) with at least 90 % of them.
