@@ -113,6 +113,12 @@ def truth_glitch_rows(f: Flight, tol_m: float = TRUTH_GLITCH_TOL_M, spread_rows:
     return bad
 
 
+def calibration_rows(f: Flight, average_n: int) -> np.ndarray:
+    """True where a row can calibrate against the mocap truth: a fresh UWB sample whose averaged true angle (over
+    the last ``average_n`` rows of truth) carries no mocap glitch (stale_rows, truth_glitch_rows)."""
+    return ~stale_rows(f) & ~truth_glitch_rows(f, spread_rows=average_n - 1)
+
+
 @dataclass(frozen=True)
 class Geometry:
     """Heights of the replay, m: tag above the lab floor, the drone's reference point above the floor at

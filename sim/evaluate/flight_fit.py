@@ -138,7 +138,7 @@ def flight_samples(f, rows: np.ndarray, average_n: int = 10, antenna_height_m: f
     averaged true angle carries a mocap glitch: flight.truth_glitch_rows)."""
     g = fl.setup_geometry(f, fl.PAPER_ANTENNA_OFFSET_M if antenna_height_m is None else antenna_height_m)
     slant, avg = fl.true_measurements(f, g, average_n)
-    m = np.asarray(rows, dtype=bool) & ~fl.stale_rows(f) & ~fl.truth_glitch_rows(f, spread_rows=average_n - 1)
+    m = np.asarray(rows, dtype=bool) & fl.calibration_rows(f, average_n)
     return np.deg2rad(f.aoa_deg[m]), avg[m], f.range[m] - fl.DRIVER_RANGE_OFFSET_M, slant[m]
 
 
@@ -191,7 +191,7 @@ def fit_jitter_model(f, rows: np.ndarray, model: AoaBiasModel, window: int = REP
     ``model``'s correction against the jitter figure. Raises ValueError with fewer than 20 usable rows."""
     g = fl.setup_geometry(f)
     _, avg = fl.true_measurements(f, g, average_n)
-    m = np.asarray(rows, dtype=bool) & ~fl.stale_rows(f) & ~fl.truth_glitch_rows(f, spread_rows=average_n - 1)
+    m = np.asarray(rows, dtype=bool) & fl.calibration_rows(f, average_n)
     jit = jitter_series(f, window)
     ma = np.deg2rad(f.aoa_deg)
     mr = f.range - fl.DRIVER_RANGE_OFFSET_M

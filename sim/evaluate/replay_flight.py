@@ -39,10 +39,10 @@ from sim.evaluate.flight import (
     TRUTH_GLITCH_TOL_M,
     Flight,
     FlightError,
+    calibration_rows,
     load_flight,
     run_tracker,
     setup_geometry,
-    stale_rows,
     true_measurements,
     truth_glitch_rows,
 )
@@ -123,7 +123,7 @@ def calibration_from_flight(f: Flight, average_n: int = 10, antenna_height_m: fl
     slant, avg = true_measurements(f, g, average_n)
     rows = np.zeros(len(f.t), dtype=bool)
     rows[FIRST_ROW:LAST_ROW] = True
-    rows &= ~stale_rows(f) & ~truth_glitch_rows(f, spread_rows=average_n - 1)
+    rows &= calibration_rows(f, average_n)
     mr = f.range[rows] - DRIVER_RANGE_OFFSET_M
     ma = np.deg2rad(f.aoa_deg[rows])
     return Calibration.fit(ma, avg[rows], mr, slant[rows], RANGE_KNOTS_M, AOA_KNOTS_RAD, channel=5, aoa_valid_rad=math.radians(75.0))
