@@ -69,7 +69,11 @@ def test_printed_link_opens_the_live_stream(procs, tmp_path):
             (tmp_path / "live-view.png").write_bytes(shots[-1])
         finally:
             browser.close()
-    # --viewer web records too: stop the run (Ctrl-C) and read the recording back from the run folder
+    # --viewer web records too: once the follower has followed for a while (two progress lines in mode follow:
+    # a fast host sees the page move during the take-off), stop the run (Ctrl-C) and read the recording back
+    wait_for(lambda: (tmp_path / "sim.err").read_text().count("mode follow") >= 2 or sim.poll() is not None,
+             timeout_s=600, interval_s=1.0, what="two progress lines in mode follow")
+    assert sim.poll() is None, ("the simulation ended before it followed", (tmp_path / "sim.err").read_text()[-3000:])
     sim.send_signal(signal.SIGINT)
     assert sim.wait(60) == 130
     err.close()
