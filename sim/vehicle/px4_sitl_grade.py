@@ -14,7 +14,7 @@ quadrotor, airframe 10040, simulated GPS / baro / magnetometer, default paramete
   loop flies on it: the scatter of the true velocity response to a setpoint;
 - the heading estimate walks (4.6 deg over 24 s) and takes a per-session offset in the air (EKF2 re-learns the
   magnetic declination after lift-off: N(+4.7, 2.2) deg, reached with 10 s; fitted on run-10..21's build);
-- the take-off stall: in most take-offs (14 of 25; the model's p effective, see below) the true climb stalled for about 10 s while the estimate
+- the take-off stall: in about half the take-offs (the model's p effective, see below) the true climb stalled for about 10 s while the estimate
   read 1.6-1.8 m, 0.5-0.7 m above the truth, so following began about 10 s later and lower.
 
 Fitted on data/px4-sitl/ (see its README: which runs, the fit script ``python -m sim.vehicle.px4_sitl
@@ -50,7 +50,10 @@ PX4_SITL_VEHICLE: dict = {
     #   third of a true excursion; run-10..21: true height error 0.46 m RMS against the estimate's 0.35). The model
     #   has no such term (its vehicle holds its estimate, so the true height error is the estimate's error): the
     #   larger walk gives the true height error, at the price of an estimate error about 0.1 m too large
-    "gps_position_sigma_m": (0.125, 0.175, 0.48),
+    # - z refitted (session 9) to 0.49 with the stall below, on tuning seeds 1-200 and 1001-1200 against the pooled
+    #   run-10..27 (all 18 runs of this build): height 0.464 / 0.460 m against the real 0.488 (0.48 gave 0.455;
+    #   0.50-0.51 met the height but made range and localization 5-6 % too large and min separation 6-9 % too small)
+    "gps_position_sigma_m": (0.125, 0.175, 0.49),
     # the heading estimate (frame-independent), fitted on run-10..21 (`python -m sim.vehicle.px4_sitl --fit-heading
     # data/px4-sitl/run-10 ... run-21`): the runs of the PX4 build the later runs fly on (runs 10-21: a rebuild of the
     # same commits on another machine). Its in-flight offset differs from run-1..9's: run means +4.5 deg (std 3.7)
@@ -88,9 +91,14 @@ PX4_SITL_VEHICLE: dict = {
     # run-2..6, 8, 9; the model's stalled take-offs began following 17.0 s in at 10 s, seeds 1-20). Not refitted:
     # real stalled starts over run-1..21 13.1-25.3 s (mean 19.5), the model's at 12 s (seeds 1-20 / 1001-1020, p 0.56)
     # 18.8 / 18.9 s
-    "takeoff_stall_prob": 0.7,
+    # Session 9 refit on all 18 runs of this build (run-10..27: 9 starts above 13 s, 7 of them at 23.4-25.3 s; every
+    # real run's truth dips 0.6-0.7 m 8-14 s after lift-off, the runs differing in whether take-off was declared
+    # before it): p 0.85 and 15 s, set on tuning seeds 1-200 / 1001-1200 so that the start to follow meets the
+    # pooled 15.8 s (15.1 / 16.0 s; at 0.7 and 12 s: 13.7 s, 1.15x short). Pooled run-10..27 / model over the 400
+    # seeds: range 0.97, localization 0.99, height 1.05, start to follow 1.01, min separation 1.03
+    "takeoff_stall_prob": 0.85,
     "takeoff_stall_height_m": 1.2,
     "takeoff_stall_bias_m": 0.45,
     "takeoff_stall_climb_m_s": 0.03,
-    "takeoff_stall_s": 12.0,
+    "takeoff_stall_s": 15.0,
 }

@@ -45,7 +45,7 @@ def test_the_height_estimate_walks_as_on_real_px4_in_the_estimates_frame(stats):
     for r in runs:
         assert r["air"]["z_m"]["mean"] == pytest.approx(real_mean, abs=0.15)
     # in the air it wanders more than the estimate does (std is frame-independent: 0.33 m in data/px4-sih, 0.26 /
-    # 0.33 in run-5 / run-6): the model's walk is an EFFECTIVE 0.48 m (px4_sitl_grade.py: it stands for the true
+    # 0.33 in run-5 / run-6): the model's walk is an EFFECTIVE 0.49 m (px4_sitl_grade.py: it stands for the true
     # height's wander, 0.46 m RMS over run-10..21, which the estimate sees only in part), so larger but not twice
     # as large; as slowly (4-7 s)
     assert 1.1 < _mean(runs, "air", "z_m", "std") / real["air"]["z_m"]["std"] < 1.8
@@ -112,8 +112,10 @@ def test_the_take_off_stall_delays_the_follow_by_about_ten_seconds():
 
     plain, stalled = start(0.0), start(1.0)
     assert 6.0 < plain < 12.0
-    assert 7.0 < stalled - plain < 13.0  # real PX4: 7.9 s without, 19.4 s with the stall
-    assert 0.5 <= PX4_SITL_VEHICLE["takeoff_stall_prob"] <= 0.8  # most real take-offs stalled (data/px4-sitl/README.md counts them)
+    assert 9.0 < stalled - plain < 17.0  # real PX4 run-10..27: 9.6 s mean without, 23.4-25.3 s with the stall
+    # about half the real take-offs stalled (9 of 18 in run-10..27; data/px4-sitl/README.md counts them); the
+    # model's p is effective: not every model stall delays the follow past 13 s
+    assert 0.5 <= PX4_SITL_VEHICLE["takeoff_stall_prob"] <= 0.95
 
 
 def test_px4_sitl_values_can_be_overridden_and_are_checked():
