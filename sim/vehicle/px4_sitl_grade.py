@@ -6,7 +6,7 @@
 walk (a slow random walk the controller flies on, sim/vehicle/model.py) with what real PX4 SITL (SIH
 quadrotor, airframe 10040, simulated GPS / baro / magnetometer, default parameters) showed:
 
-- the height estimate walks with a 0.3 m std over 4-7 s about the truth (effective 0.48 m, see below) (in the estimate's own frame: SIH's
+- the height estimate walks with a 0.3 m std over 4-7 s about the truth (effective 0.49 m, see below) (in the estimate's own frame: SIH's
   truth about the estimator's origin; PX4 holds its *estimate* at the setpoint, so the vehicle truly flies
   that much lower or higher);
 - the horizontal estimate wanders by 0.11-0.20 m (std) with a 2-8 s correlation time (effective 0.125 / 0.175 m);
@@ -44,7 +44,7 @@ PX4_SITL_VEHICLE: dict = {
     #   (1.07x too large; real per-run localization grows with the horizontal estimate error about half as fast as
     #   the model's: least squares over run-5..21 of loc^2 on (horizontal^2, heading^2): 0.64 against the model's
     #   1.39, the heading's term alike, 0.00094 against 0.00076 per deg^2);
-    # - z 0.48 m (was 0.39, fitted on run-5 / run-6): on real PX4 the true height wanders more than the estimate
+    # - z 0.48 m (h19c; was 0.39, fitted on run-5 / run-6): on real PX4 the true height wanders more than the estimate
     #   says (over the follows of run-5 / run-6: true height error 0.37 / 0.40 m RMS, estimate - truth 0.27 / 0.28,
     #   estimate - setpoint 0.12 / 0.14, and the last two anti-correlated, -0.84 / -0.88: the estimate sees about a
     #   third of a true excursion; run-10..21: true height error 0.46 m RMS against the estimate's 0.35). The model
@@ -82,7 +82,7 @@ PX4_SITL_VEHICLE: dict = {
     # 15, 17, 20; `--fit-heading data/px4-sitl/run-1 ... run-21` counts them: 0.56; all builds weighted equally:
     # run-1..9 7 of 9, run-10..21 5 of 12, not a significant difference at these counts), the true climb held below
     # 1.5 m for 8.4-12.5 s (mean 10.6, run-2..6) with the estimate reading 1.6-1.8 m, 0.5-0.7 m above the truth.
-    # takeoff_stall_prob is EFFECTIVE (h19c): only about 0.7 of the model's stalls delay the follow past 13 s (tuning
+    # (h19c, before the session-9 refit below) takeoff_stall_prob is EFFECTIVE: only about 0.7 of the model's stalls delay the follow past 13 s (tuning
     # seeds 1-20 + 1001-1020, the tool's criterion: 15 of 40 at p 0.56, 17 at 0.63, 20 at 0.7; presumably not those
     # where the 0.48 m height walk makes the estimate read the take-off height anyway, not checked).
     # 0.7 gives 0.50 of the take-offs (real 0.56) and a start to follow of 14.4 s (real run-5..21 14.8, run-10..21
