@@ -356,6 +356,75 @@ def stall_count(metrics_paths, threshold_s: float = STALL_FOLLOW_START_S) -> tup
     return sum(s > threshold_s for s in starts), len(starts), starts
 
 
+# boot times (s) at which the ground height estimate is sampled: all before our stack arms (lift-off 10-13 s)
+GROUND_PROFILE_TIMES_S = (4.0, 6.0, 8.0, 9.0, 10.0)
+
+
+def ground_profile(est: dict, times_s=GROUND_PROFILE_TIMES_S) -> list[float]:
+    """The height estimate (m up, -z) of a session still on the ground at ``times_s`` (PX4 boot clock), from an
+    export's estimate (read_export's first dict). PX4 SITL's SIH draws its sensor noise from a handful of
+    realizations: sessions of one realization agree here within millimetres (data/px4-sitl/README.md)."""
+    import numpy as np
+
+    t = est["t"]
+    if len(t) == 0 or t[-1] < max(times_s):
+        raise ValueError(f"the estimate ends at {t[-1] if len(t) else 0:.1f} s, before the last profile time {max(times_s):g} s")
+    return [float(-np.interp(ts, t, est["z_m"])) for ts in times_s]
+
+
+def profile_classes(profiles: list[list[float]], tol_m: float = 0.07) -> list[list[int]]:
+    """Group sessions whose ground profiles agree within ``tol_m`` at every sample time (greedy, in order: a
+    session joins the first class whose first member it matches). Returns the members' indices per class,
+    the largest class first."""
+    classes: list[list[int]] = []
+    for i, p in enumerate(profiles):
+        for c in classes:
+            if all(abs(a - b) <= tol_m for a, b in zip(p, profiles[c[0]])):
+                c.append(i)
+                break
+        else:
+            classes.append([i])
+    return sorted(classes, key=len, reverse=True)
+
+
+PROFILE_METRICS = ("height_err_rms_m", "follow_start_s", "min_separation_m", "range_err_rms_m", "loc_err_rms_m")
+
+
+def _print_ground_profiles(prefixes: list[str], as_json: bool) -> int:
+    import json
+    import sys
+    from pathlib import Path
+
+    try:
+        profiles = [ground_profile(read_export(p, "sih")[0]) for p in prefixes]
+        metrics = []
+        for p in prefixes:
+            path = Path(f"{p}_metrics.json")
+            metrics.append(json.loads(path.read_text())["runs"][0] if path.exists() else {})
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"python -m sim.vehicle.px4_sitl --ground-profiles: {exc}", file=sys.stderr)
+        return 2
+    classes = profile_classes(profiles)
+    rows = []
+    for c in classes:
+        have = [metrics[i] for i in c if metrics[i]]
+        rows.append({"runs": [Path(prefixes[i]).name for i in c], "profile_m": profiles[c[0]],
+                     "mean": {k: (sum(m[k] for m in have) / len(have)) if have else None for k in PROFILE_METRICS}})
+    if as_json:
+        print(json.dumps({"times_s": list(GROUND_PROFILE_TIMES_S), "classes": rows}, indent=1))
+        return 0
+    print(f"ground height estimate (m up) at boot {', '.join(f'{t:g}' for t in GROUND_PROFILE_TIMES_S)} s, "
+          f"{len(prefixes)} runs in {len(classes)} classes (agreeing within 0.07 m)")
+    for r in rows:
+        m = r["mean"]
+        tail = "" if m["height_err_rms_m"] is None else (
+            f" | mean height err {m['height_err_rms_m']:.3f} m, start {m['follow_start_s']:.1f} s, min sep "
+            f"{m['min_separation_m']:.3f} m, range {m['range_err_rms_m']:.3f} m, loc {m['loc_err_rms_m']:.3f} m")
+        print(f"  {len(r['runs']):2d} runs, profile {' '.join(f'{x:+.2f}' for x in r['profile_m'])}: "
+              f"{', '.join(r['runs'])}{tail}")
+    return 0
+
+
 def _print_heading_fit(prefixes: list[str], as_json: bool) -> int:
     import json
     import sys
@@ -414,7 +483,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fit-heading", metavar="PREFIX", nargs="+", default=None,
                     help="instead: fit the heading-estimate walk and in-flight offset (gps_yaw_*) and count the take-off "
                          "stalls over exported runs (data/px4-sitl/run-1 ... run-15)")
+    ap.add_argument("--ground-profiles", metavar="PREFIX", nargs="+", default=None,
+                    help="instead: group exported runs by their ground height-estimate profile before arming (SIH's "
+                         "noise realizations) and print each class's mean run metrics")
     a = ap.parse_args(argv)
+    if a.ground_profiles is not None:
+        return _print_ground_profiles(a.ground_profiles, a.json)
     if a.fit_heading is not None:
         return _print_heading_fit(a.fit_heading, a.json)
     if a.export is not None:
