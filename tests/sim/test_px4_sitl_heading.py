@@ -181,7 +181,10 @@ def test_fit_heading_cli_reproduces_the_grade_values(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["stalls"]["traced"] == [12, 21]
     assert round(out["stalls"]["prob"], 2) == 0.56
-    assert out["stalls"]["prob"] < PX4_SITL_VEHICLE["takeoff_stall_prob"] < out["stalls"]["prob"] + 0.2
+    # the session-9 refit set p on this build's runs, run-10..27: 9 of 18 follows began after 13 s; the effective p
+    # is larger than that share, and not so large that every take-off stalls
+    assert stall_count([DATA / f"run-{n}_metrics.json" for n in range(10, 28)])[:2] == (9, 18)
+    assert out["stalls"]["prob"] < PX4_SITL_VEHICLE["takeoff_stall_prob"] < 0.95
 
 
 def test_fit_heading_cli_names_a_missing_run(capsys):
