@@ -42,6 +42,7 @@ def test_overrides_convert_and_validate():
         ({"close_from_m": "far"}, "close_from_m"),
         ({"radial_release_m": -0.1}, "radial_release_m"),
         ({"ff_fade_m": -0.1}, "ff_fade_m"),
+        ({"close_lead_s": -0.1}, "close_lead_s"),
         ({"radial_from_range": 1.5}, "radial_from_range"),
         ({"observe_max_climb_m_s": -0.1}, "observe_max_climb_m_s"),
         ({"tracker_range_sigma_m": 0.0}, "tracker_range_sigma_m"),
@@ -81,12 +82,13 @@ def test_controller_registry():
 def test_the_uwbf_law_and_tracker_settings_reach_the_controller():
     c = load_preset("uwbf-sim").with_overrides(
         {"close_kp": "4", "close_from_m": 0.02, "radial_release_m": 0.05, "ff_fade_m": 0.1, "radial_from_range": 0.5,
-         "observe_max_climb_m_s": 0.2, "tracker_range_sigma_m": 0.015}
+         "observe_max_climb_m_s": 0.2, "tracker_range_sigma_m": 0.015, "close_lead_s": 0.3}
     )
     ctrl = make_controller("uwbf", c)
     p = ctrl.params
     assert (p.close_kp, p.close_from_m, p.radial_release_m, p.ff_fade_m, p.radial_from_range, p.observe_max_climb_m_s) == (4.0, 0.02, 0.05, 0.1, 0.5, 0.2)
     assert ctrl.tracker.params.range_sigma_m == 0.015
+    assert p.close_lead_s == 0.3
     assert make_controller("uwbf", load_preset("uwbf-sim")).tracker.params.range_sigma_m == 0.03  # null: the tracker's
 
 

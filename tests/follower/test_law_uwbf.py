@@ -247,6 +247,18 @@ def test_uwbf_real_s_stop_braking_keeps_more_distance_after_a_dead_stop():
     assert abs(_follow_a_slow_vehicle(make_controller("uwbf", cfg(**braked)))) < 0.05
 
 
+def test_close_lead_s_sees_the_stop_sooner_and_leaves_the_follow_alone():
+    """close_lead_s: the back-off term judges the range predicted ahead by the closing speed (the drone's velocity
+    minus the tracked target's): after a dead stop the drone keeps more distance than with close_kp alone (the
+    drone still flies on while the tracked target has stopped); on a target that keeps going it holds the wanted
+    range as before."""
+    base = dict(ki=0.0, radial_ki=1.0, close_kp=6.0, close_from_m=0.02)
+    braked = _stop_dip(make_controller("uwbf", cfg(**base)))
+    led = dict(base, close_lead_s=0.5)
+    assert _stop_dip(make_controller("uwbf", cfg(**led))) > braked + 0.01
+    assert abs(_follow_a_slow_vehicle(make_controller("uwbf", cfg(**led)))) < 0.05
+
+
 def test_feed_forward_toward_the_target_is_gone_ff_fade_m_inside_the_following_distance():
     """The target drives away at 1 m/s with the drone 0.1 m inside the wanted 1.5 m: by default the feed-forward
     fades over the whole way to min_distance_m (a little is gone); with ff_fade_m 0.1 all of it is gone."""
@@ -287,6 +299,7 @@ def test_ff_caution_and_ff_tau_s_shape_the_feed_forward():
 def test_the_new_law_constants_default_to_off():
     p = make_controller("uwbf", cfg()).params
     assert (p.close_kp, p.ff_fade_m, p.radial_release_m, p.observe_max_climb_m_s) == (0.0, 0.0, 0.0, 0.0)
+    assert p.close_lead_s == 0.0
 
 
 def test_samples_taken_in_a_fast_climb_are_not_observed():

@@ -22,7 +22,9 @@ Each UWB sample updates the tracker (services.follower.tracker) with the vehicle
                    target's path) make up PX4's velocity deficit (the SIH-calibrated vehicle reaches ~70 % of a
                    commanded speed before its slow integral: shared/reference/px4-sih-response.md);
 * a target that stops (issue 16, all off by default; uwbf-real sets close_kp, close_from_m): inside the following distance the
-                   radial error gets an extra gain ``close_kp`` beyond ``close_from_m``, the feed-forward toward the
+                   radial error gets an extra gain ``close_kp`` beyond ``close_from_m`` (with ``close_lead_s`` on the
+                   range predicted that far ahead by the closing speed, the drone's velocity minus the tracked
+                   target's: the dip to come is seen while the drone still flies on), the feed-forward toward the
                    target is gone ``ff_fade_m`` inside it, and the radial integral's pull toward the target is
                    dropped once the measured range is ``radial_release_m`` inside it (PX4 takes ~0.6 s to stop the
                    vehicle: whatever still pushes toward a stopped target deepens the dip);
@@ -103,6 +105,7 @@ class UwbfParams:
     radial_release_m: float = 0.0  # closer than D - this (measured range): the radial integral's pull toward the target is dropped, m (0: never)
     close_kp: float = 0.0  # extra gain on the radial error while the drone is inside the following distance, (m/s)/m (0: none)
     close_from_m: float = 0.0  # ... on the part of that error beyond this, m (the range's ripple stays out of it)
+    close_lead_s: float = 0.0  # ... with the range predicted this far ahead by the closing speed (drone velocity minus the tracked target's, along the line of sight; only closing counts), s (0: the range now)
     observe_max_climb_m_s: float = 0.0  # during the take-off a sample taken while the vehicle climbs faster than this is not fed to the tracker, m/s (0: every sample)
     ff_fade_m: float = 0.0  # inside the following distance the feed-forward toward the target is gone this much closer, m (0: at min_distance_m)
 
@@ -201,8 +204,13 @@ class UwbfController:
         v_pd = p.kp * e + p.kd * (v_ff - v_d)
         if p.close_kp > 0 and dist > _LOS_MIN_M:
             # inside the following distance the drone backs off harder than it closes in: a target that stops
-            # (or turns back) is met by braking sooner, PX4 being slow to take a velocity change
-            v_pd = v_pd + p.close_kp * max(float(e @ u) - p.close_from_m, 0.0) * u
+            # (or turns back) is met by braking sooner, PX4 being slow to take a velocity change. With
+            # close_lead_s the range it judges is the one predicted that far ahead at the present closing speed
+            # (the drone still flies on while the tracked target has slowed: the dip to come is seen now)
+            e_close = float(e @ u)
+            if p.close_lead_s > 0:
+                e_close += p.close_lead_s * max(float((v_t - v_d) @ u), 0.0)
+            v_pd = v_pd + p.close_kp * max(e_close - p.close_from_m, 0.0) * u
         # integral of the range error along the line of sight: a steady stand-off bias (the vehicle's velocity
         # deficit on curves) in the one direction that does not turn with the target
         if self._radial is not None and dt > 0 and dist > _LOS_MIN_M:
