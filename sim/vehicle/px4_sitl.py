@@ -358,12 +358,16 @@ def stall_count(metrics_paths, threshold_s: float = STALL_FOLLOW_START_S) -> tup
 
 # boot times (s) at which the ground height estimate is sampled: all before our stack arms (lift-off 10-13 s)
 GROUND_PROFILE_TIMES_S = (4.0, 6.0, 8.0, 9.0, 10.0)
+# sessions of one realization agree to millimetres; realizations differ by 0.1 m or more somewhere
+GROUND_PROFILE_TOL_M = 0.07
 
 
 def ground_profile(est: dict, times_s=GROUND_PROFILE_TIMES_S) -> list[float]:
     """The height estimate (m up, -z) of a session still on the ground at ``times_s`` (PX4 boot clock), from an
-    export's estimate (read_export's first dict). PX4 SITL's SIH draws its sensor noise from a handful of
-    realizations: sessions of one realization agree here within millimetres (data/px4-sitl/README.md)."""
+    export's estimate (read_export's first dict). PX4 SITL's simulated sensors draw their noise from libc's one
+    rand() stream, seeded alike in every session, so a session is one of a handful of noise realizations (which
+    one depends on the order its threads draw in); sessions of one realization agree here within millimetres
+    (docs/px4-sitl.md "Measured in session 9")."""
     import numpy as np
 
     t = est["t"]
@@ -372,7 +376,7 @@ def ground_profile(est: dict, times_s=GROUND_PROFILE_TIMES_S) -> list[float]:
     return [float(-np.interp(ts, t, est["z_m"])) for ts in times_s]
 
 
-def profile_classes(profiles: list[list[float]], tol_m: float = 0.07) -> list[list[int]]:
+def profile_classes(profiles: list[list[float]], tol_m: float = GROUND_PROFILE_TOL_M) -> list[list[int]]:
     """Group sessions whose ground profiles agree within ``tol_m`` at every sample time (greedy, in order: a
     session joins the first class whose first member it matches). Returns the members' indices per class,
     the largest class first."""
@@ -400,8 +404,9 @@ def _print_ground_profiles(prefixes: list[str], as_json: bool) -> int:
         metrics = []
         for p in prefixes:
             path = Path(f"{p}_metrics.json")
-            metrics.append(json.loads(path.read_text())["runs"][0] if path.exists() else {})
-    except (OSError, KeyError, ValueError) as exc:
+            run = json.loads(path.read_text())["runs"][0] if path.exists() else {}
+            metrics.append({k: float(run[k]) for k in PROFILE_METRICS} if run else {})
+    except (OSError, KeyError, IndexError, TypeError, ValueError) as exc:
         print(f"python -m sim.vehicle.px4_sitl --ground-profiles: {exc}", file=sys.stderr)
         return 2
     classes = profile_classes(profiles)
@@ -414,7 +419,7 @@ def _print_ground_profiles(prefixes: list[str], as_json: bool) -> int:
         print(json.dumps({"times_s": list(GROUND_PROFILE_TIMES_S), "classes": rows}, indent=1))
         return 0
     print(f"ground height estimate (m up) at boot {', '.join(f'{t:g}' for t in GROUND_PROFILE_TIMES_S)} s, "
-          f"{len(prefixes)} runs in {len(classes)} classes (agreeing within 0.07 m)")
+          f"{len(prefixes)} runs in {len(classes)} classes (agreeing within {GROUND_PROFILE_TOL_M:g} m)")
     for r in rows:
         m = r["mean"]
         tail = "" if m["height_err_rms_m"] is None else (
