@@ -19,7 +19,7 @@ from services.runtime.bus import Bus, Latest, Publisher, Queue
 from services.runtime.clock import Clock, SimClockFollower, WallClock
 from services.runtime.config import CommonSettings, FieldValueError, SettingsError, load_settings
 from services.runtime.logs import RateLimitedLog, get_logger
-from services.runtime.service import AlreadyRunning, ServiceContext, run_service
+from services.runtime.service import AlreadyRunning, ServiceContext, run_service, stop_on_signals
 from services.runtime.session import open_session, zenoh_config
 
 __all__ = [
@@ -40,5 +40,6 @@ __all__ = [
     "load_settings",
     "open_session",
     "run_service",
+    "stop_on_signals",
     "zenoh_config",
 ]

@@ -86,11 +86,26 @@ class ServiceContext:
                 nxt = now + period_s
 
 
-def run_service(name: str, settings: CommonSettings, body: Callable[[ServiceContext], None], claim: bool = True) -> int:
-    """Runs one service to completion; returns the process exit status."""
+def stop_on_signals() -> tuple[threading.Event, Callable[[], None]]:
+    """For a service that prepares before run_service (opens sinks, prints a link): SIGINT / SIGTERM set the
+    returned event from now on instead of killing the process. Returns (event, restore the old handlers)."""
+    stop = threading.Event()
+    old = {s: signal.signal(s, lambda _signum, _frame: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return stop, restore
+
+
+def run_service(name: str, settings: CommonSettings, body: Callable[[ServiceContext], None], claim: bool = True,
+                stop: threading.Event | None = None) -> int:
+    """Runs one service to completion; returns the process exit status. ``stop``: an event the caller already set
+    from its own SIGINT / SIGTERM handler while it prepared (stop_on_signals), so that a signal that came before
+    this call still ends the service cleanly (status 0)."""
     setup_logging(settings.log_level)
     log = get_logger(name)
-    stop = threading.Event()
+    stop = threading.Event() if stop is None else stop
 
     def on_signal(signum, _frame):
         log.info("%s received, stopping", signal.Signals(signum).name)

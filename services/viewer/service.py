@@ -20,7 +20,7 @@ import msgspec
 import rerun as rr
 
 from schemas.keys import ALL_VEHICLES, TOPIC_TYPES, alive_key, parse_key, vehicle_key
-from services.runtime import CommonSettings, RateLimitedLog, ServiceContext, load_settings, run_service
+from services.runtime import CommonSettings, RateLimitedLog, ServiceContext, load_settings, run_service, stop_on_signals
 from services.runtime.bus import Received
 from services.runtime.logs import get_logger, setup_logging
 from services.viewer.blueprint import make_blueprint
@@ -221,24 +221,30 @@ def main(argv: list[str] | None = None) -> int:
     settings, _ = load_settings(ViewerSettings, "viewer", argv)
     setup_logging(settings.log_level)
     log = get_logger("viewer")
+    # the web server is up before the bus loop starts: a SIGTERM in between (docker stop right after the start)
+    # must stop the viewer as one during the loop does, not kill it
+    stop, restore_signals = stop_on_signals()
     try:
-        rec = open_recording(settings)
-    except ValueError as exc:
-        log.error("%s", exc)
-        return 2
-    except Exception as exc:  # a sink that cannot start (port in use, viewer binary missing)
-        log.error("cannot start the Rerun sinks: %s", exc)
-        return 1
-    url = link(settings)
-    if url is not None:
-        log.info("web viewer on port %d, gRPC on %d", settings.serve_web, settings.grpc_port)
-        sys.stdout.write(f"live view: {url}\n")
-        sys.stdout.flush()
-    try:
-        return run_service("viewer", settings, lambda ctx: run_viewer(ctx, rec), claim=False)
-    finally:
         try:
-            rec.flush(timeout_sec=5.0)
-            rec.disconnect()
-        except Exception:
-            pass
+            rec = open_recording(settings)
+        except ValueError as exc:
+            log.error("%s", exc)
+            return 2
+        except Exception as exc:  # a sink that cannot start (port in use, viewer binary missing)
+            log.error("cannot start the Rerun sinks: %s", exc)
+            return 1
+        url = link(settings)
+        if url is not None:
+            log.info("web viewer on port %d, gRPC on %d", settings.serve_web, settings.grpc_port)
+            sys.stdout.write(f"live view: {url}\n")
+            sys.stdout.flush()
+        try:
+            return run_service("viewer", settings, lambda ctx: run_viewer(ctx, rec), claim=False, stop=stop)
+        finally:
+            try:
+                rec.flush(timeout_sec=5.0)
+                rec.disconnect()
+            except Exception:
+                pass
+    finally:
+        restore_signals()

@@ -214,6 +214,19 @@ def test_viewer_serves_the_web_viewer_and_stops_on_sigterm(procs, router, tmp_pa
     assert time.monotonic() - t0 < 5.0  # docker compose down / systemctl stop must not have to kill it
 
 
+def test_a_sigterm_right_after_the_link_stops_the_viewer_cleanly(procs, router):
+    """The link is printed once the web server is up, before the bus loop starts: a SIGTERM in that window (a
+    `docker stop` right after the start) ends the viewer with status 0, as one during the loop does (CI once
+    caught the default handler killing it there: -15)."""
+    from tests.conftest import free_port
+
+    web, grpc = free_port(), free_port()
+    p = procs.start(uwbf_cmd("viewer", "--connect", router, "--serve-web", str(web), "--grpc-port", str(grpc)))
+    assert p.stdout.readline().startswith("live view: http://")
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(30) == 0
+
+
 def test_viewer_logs_a_flood_at_the_expected_rate_not_whole(procs, router, bus, tmp_path):
     """Issue 15.5: 5000 copies of one stale UWB sample amid 30 real ones reach the viewer; its recording keeps the
     real ones and about the expected rate of the rest (the flood once filled it with 31,392 samples)."""
