@@ -430,6 +430,74 @@ def _print_ground_profiles(prefixes: list[str], as_json: bool) -> int:
     return 0
 
 
+# the five run metrics issue 19 compares real PX4 SITL and the model on (name, label)
+RATIO_METRICS = (("range_err_rms_m", "range error RMS, m"), ("loc_err_rms_m", "localization RMS, m"),
+                 ("height_err_rms_m", "height error RMS, m"), ("follow_start_s", "start to follow, s"),
+                 ("min_separation_m", "min separation, m"))
+
+
+def read_run_metrics(path) -> list[dict]:
+    """The per-run metrics of a run folder (``uwbf sim`` / ``uwbf evaluate``) or of its metrics.json (a copy such as
+    data/px4-sitl/run-N_metrics.json): one dict per run (seed)."""
+    import json
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir():
+        p = p / "metrics.json"
+    runs = json.loads(p.read_text())["runs"]
+    if not runs:
+        raise ValueError(f"{p}: no runs")
+    return runs
+
+
+def real_model_ratios(real_runs: list[dict], model_runs: list[dict]) -> list[dict]:
+    """Per metric of RATIO_METRICS: the mean over the real runs, the model's mean and seed std, real / model, and
+    the difference in standard errors of a mean of that many runs (the model's seed std / sqrt(n real))."""
+    import math
+
+    import numpy as np
+
+    out = []
+    for key, label in RATIO_METRICS:
+        r = np.array([float(x[key]) for x in real_runs])
+        m = np.array([float(x[key]) for x in model_runs])
+        sd = float(m.std(ddof=1)) if len(m) > 1 else float("nan")
+        se = sd / math.sqrt(len(r)) if len(r) else float("nan")
+        out.append({"metric": key, "label": label, "real_mean": float(r.mean()), "real_runs": r.tolist(),
+                    "model_mean": float(m.mean()), "model_std": sd, "ratio": float(r.mean() / m.mean()),
+                    "z": float((r.mean() - m.mean()) / se) if se > 0 else float("nan")})
+    return out
+
+
+def _print_ratios(real_paths: list[str], model_path: str | None, as_json: bool) -> int:
+    import json
+    import sys
+
+    if model_path is None:
+        print("python -m sim.vehicle.px4_sitl --ratios: give the model's run folder with --model (uwbf evaluate --scenario "
+              "paper-sim-px4 --seeds 200 ...)", file=sys.stderr)
+        return 2
+    try:
+        real = [r for p in real_paths for r in read_run_metrics(p)]
+        model = read_run_metrics(model_path)
+        rows = real_model_ratios(real, model)
+    except (OSError, KeyError, TypeError, ValueError) as exc:
+        print(f"python -m sim.vehicle.px4_sitl --ratios: {exc}", file=sys.stderr)
+        return 2
+    inside = sum(0.9 <= r["ratio"] <= 1.1 for r in rows)
+    if as_json:
+        print(json.dumps({"real_runs": len(real), "model_runs": len(model), "metrics": rows, "within_10_percent": inside}, indent=1))
+        return 0
+    print(f"{len(real)} real runs against the model's {len(model)} seeds (real / model; z: in standard errors of a "
+          f"{len(real)}-run mean)")
+    for r in rows:
+        print(f"  {r['label']:22s} real {r['real_mean']:7.3f}  model {r['model_mean']:7.3f} (std {r['model_std']:.3f})  "
+              f"ratio {r['ratio']:.2f}  z {r['z']:+.1f}")
+    print(f"within 10 %: {inside} of {len(rows)}")
+    return 0
+
+
 def _print_heading_fit(prefixes: list[str], as_json: bool) -> int:
     import json
     import sys
@@ -491,7 +559,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ground-profiles", metavar="PREFIX", nargs="+", default=None,
                     help="instead: group exported runs by their ground height-estimate profile before arming (SIH's "
                          "noise realizations) and print each class's mean run metrics")
+    ap.add_argument("--ratios", metavar="RUN", nargs="+", default=None,
+                    help="instead: real / model of the five issue-19 metrics, real PX4 SITL run folders (or their "
+                         "metrics.json) against the model's run folder given with --model")
+    ap.add_argument("--model", metavar="RUN", default=None, help="--ratios: the model's run folder (uwbf evaluate --scenario paper-sim-px4)")
     a = ap.parse_args(argv)
+    if a.ratios is not None:
+        return _print_ratios(a.ratios, a.model, a.json)
     if a.ground_profiles is not None:
         return _print_ground_profiles(a.ground_profiles, a.json)
     if a.fit_heading is not None:
