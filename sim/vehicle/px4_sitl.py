@@ -9,8 +9,8 @@ import math
 
 from sim.vehicle.px4_sitl_grade import PX4_SITL_VEHICLE
 
-__all__ = ["PX4_SITL_VEHICLE", "error_stats", "export_ulog", "fit_heading", "fit_px4_sih", "main", "replay_errors",
-           "simulate_heading", "stall_count"]
+__all__ = ["PX4_SITL_VEHICLE", "error_stats", "export_ulog", "fit_heading", "fit_px4_sih", "ground_profile", "main",
+           "profile_classes", "read_run_metrics", "real_model_ratios", "replay_errors", "simulate_heading", "stall_count"]
 
 # ---------------------------------------------------------------------------------------------------------------
 # the fit: estimate - truth statistics of a real SITL session (pure functions on arrays; the CLI reads the CSVs)
@@ -356,6 +356,30 @@ def stall_count(metrics_paths, threshold_s: float = STALL_FOLLOW_START_S) -> tup
     return sum(s > threshold_s for s in starts), len(starts), starts
 
 
+# the five run metrics issue 19 compares real PX4 SITL and the model on (name, label)
+RATIO_METRICS = (("range_err_rms_m", "range error RMS, m"), ("loc_err_rms_m", "localization RMS, m"),
+                 ("height_err_rms_m", "height error RMS, m"), ("follow_start_s", "start to follow, s"),
+                 ("min_separation_m", "min separation, m"))
+
+
+def read_run_metrics(path) -> list[dict]:
+    """The per-run metrics of a run folder (``uwbf sim`` / ``uwbf evaluate``) or of its metrics.json (a copy such as
+    data/px4-sitl/run-N_metrics.json): one dict per run (seed)."""
+    import json
+    from pathlib import Path
+
+    p = Path(path)
+    if p.is_dir():
+        p = p / "metrics.json"
+    try:
+        runs = json.loads(p.read_text())["runs"]
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{p}: not a run's metrics.json ({type(exc).__name__}: {exc})") from None
+    if not runs:
+        raise ValueError(f"{p}: no runs")
+    return runs
+
+
 # boot times (s) at which the ground height estimate is sampled: all before our stack arms (lift-off 10-13 s)
 GROUND_PROFILE_TIMES_S = (4.0, 6.0, 8.0, 9.0, 10.0)
 # sessions of one realization agree to millimetres; realizations differ by 0.1 m or more somewhere
@@ -391,9 +415,6 @@ def profile_classes(profiles: list[list[float]], tol_m: float = GROUND_PROFILE_T
     return sorted(classes, key=len, reverse=True)
 
 
-PROFILE_METRICS = ("height_err_rms_m", "follow_start_s", "min_separation_m", "range_err_rms_m", "loc_err_rms_m")
-
-
 def _print_ground_profiles(prefixes: list[str], as_json: bool) -> int:
     import json
     import sys
@@ -404,8 +425,8 @@ def _print_ground_profiles(prefixes: list[str], as_json: bool) -> int:
         metrics = []
         for p in prefixes:
             path = Path(f"{p}_metrics.json")
-            run = json.loads(path.read_text())["runs"][0] if path.exists() else {}
-            metrics.append({k: float(run[k]) for k in PROFILE_METRICS} if run else {})
+            run = read_run_metrics(path)[0] if path.exists() else {}
+            metrics.append({k: float(run[k]) for k, _ in RATIO_METRICS} if run else {})
     except (OSError, KeyError, IndexError, TypeError, ValueError) as exc:
         print(f"python -m sim.vehicle.px4_sitl --ground-profiles: {exc}", file=sys.stderr)
         return 2
@@ -414,7 +435,7 @@ def _print_ground_profiles(prefixes: list[str], as_json: bool) -> int:
     for c in classes:
         have = [metrics[i] for i in c if metrics[i]]
         rows.append({"runs": [Path(prefixes[i]).name for i in c], "profile_m": profiles[c[0]],
-                     "mean": {k: (sum(m[k] for m in have) / len(have)) if have else None for k in PROFILE_METRICS}})
+                     "mean": {k: (sum(m[k] for m in have) / len(have)) if have else None for k, _ in RATIO_METRICS}})
     if as_json:
         print(json.dumps({"times_s": list(GROUND_PROFILE_TIMES_S), "classes": rows}, indent=1))
         return 0
@@ -430,32 +451,9 @@ def _print_ground_profiles(prefixes: list[str], as_json: bool) -> int:
     return 0
 
 
-# the five run metrics issue 19 compares real PX4 SITL and the model on (name, label)
-RATIO_METRICS = (("range_err_rms_m", "range error RMS, m"), ("loc_err_rms_m", "localization RMS, m"),
-                 ("height_err_rms_m", "height error RMS, m"), ("follow_start_s", "start to follow, s"),
-                 ("min_separation_m", "min separation, m"))
-
-
-def read_run_metrics(path) -> list[dict]:
-    """The per-run metrics of a run folder (``uwbf sim`` / ``uwbf evaluate``) or of its metrics.json (a copy such as
-    data/px4-sitl/run-N_metrics.json): one dict per run (seed)."""
-    import json
-    from pathlib import Path
-
-    p = Path(path)
-    if p.is_dir():
-        p = p / "metrics.json"
-    runs = json.loads(p.read_text())["runs"]
-    if not runs:
-        raise ValueError(f"{p}: no runs")
-    return runs
-
-
 def real_model_ratios(real_runs: list[dict], model_runs: list[dict]) -> list[dict]:
     """Per metric of RATIO_METRICS: the mean over the real runs, the model's mean and seed std, real / model, and
     the difference in standard errors of a mean of that many runs (the model's seed std / sqrt(n real))."""
-    import math
-
     import numpy as np
 
     out = []
@@ -493,7 +491,7 @@ def _print_ratios(real_paths: list[str], model_path: str | None, as_json: bool) 
           f"{len(real)}-run mean)")
     for r in rows:
         print(f"  {r['label']:22s} real {r['real_mean']:7.3f}  model {r['model_mean']:7.3f} (std {r['model_std']:.3f})  "
-              f"ratio {r['ratio']:.2f}  z {r['z']:+.1f}")
+              f"ratio {r['ratio']:.2f}  z " + (f"{r['z']:+.1f}" if math.isfinite(r["z"]) else "-"))
     print(f"within 10 %: {inside} of {len(rows)}")
     return 0
 
@@ -555,7 +553,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prefix", default=None, help="--export: file name prefix (default: the log's name)")
     ap.add_argument("--fit-heading", metavar="PREFIX", nargs="+", default=None,
                     help="instead: fit the heading-estimate walk and in-flight offset (gps_yaw_*) and count the take-off "
-                         "stalls over exported runs (data/px4-sitl/run-1 ... run-15)")
+                         "stalls over exported runs (data/px4-sitl/run-10 ... run-27)")
     ap.add_argument("--ground-profiles", metavar="PREFIX", nargs="+", default=None,
                     help="instead: group exported runs by their ground height-estimate profile before arming (SIH's "
                          "noise realizations) and print each class's mean run metrics")
@@ -564,6 +562,8 @@ def main(argv: list[str] | None = None) -> int:
                          "metrics.json) against the model's run folder given with --model")
     ap.add_argument("--model", metavar="RUN", default=None, help="--ratios: the model's run folder (uwbf evaluate --scenario paper-sim-px4)")
     a = ap.parse_args(argv)
+    if a.model is not None and a.ratios is None:
+        ap.error("--model is for --ratios: give the real runs with --ratios RUN ...")
     if a.ratios is not None:
         return _print_ratios(a.ratios, a.model, a.json)
     if a.ground_profiles is not None:
