@@ -68,8 +68,9 @@ def test_control_before_the_sim_clock_is_kept_and_handled_once_it_starts(procs, 
     pub = bus.publisher("follower/control")
     for cid in range(1, 11):  # 10 before the clock: the newest 8 are kept
         pub.put(FollowerControl(stamp=0.0, action="hold" if cid % 2 else "start", id=cid))
-    h = wait_for(lambda: (lambda h: h if h.get("controls_queued") == 8 else None)(_health(zsession)), timeout_s=10,
-                 what="8 controls queued before the clock")
+    # all 10 in (the queue is full at the 8th: wait for the last two to be dropped, not for the 8th to arrive)
+    h = wait_for(lambda: (lambda h: h if h.get("controls_queued") == 8 and h.get("controls_dropped_before_clock", 0) >= 2 else None)(_health(zsession)),
+                 timeout_s=10, what="8 controls queued before the clock, the 2 oldest dropped")
     assert h["clock_ready"] is False and h["controls_dropped_before_clock"] == 2
     assert statuses.get(timeout=0.5) is None  # no clock: no tick, no status
     clock = bus.publisher(SIM_CLOCK)
